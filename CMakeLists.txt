@@ -1,0 +1,65 @@
+cmake_minimum_required(VERSION 3.22)
+project(hygipo VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+option(HYGIPO_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+option(HYGIPO_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(HYGIPO_BUILD_BENCH "Build the Google Benchmark programs" ON)
+set(HYGIPO_PYTHON "python3" CACHE STRING "Python interpreter with matplotlib, used for plots")
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(proxsuite REQUIRED COMPONENTS proxsuite)
+find_package(OpenMP REQUIRED)
+find_package(CLI11 REQUIRED)
+find_library(OPENBLAS_LIBRARY NAMES openblas REQUIRED)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(HYGIPO_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+add_library(hygipo_core
+  core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
+  core/src/lifted.cpp core/src/qp.cpp core/src/blas.cpp core/src/learner.cpp
+  core/src/experiment.cpp)
+target_include_directories(hygipo_core PUBLIC core/include)
+target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+  PRIVATE proxsuite::proxsuite OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
+target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE)
+
+add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp)
+target_include_directories(hygipo_quadcopter PUBLIC quadcopter/include)
+target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
+
+add_executable(hygipo apps/main.cpp apps/train.cpp apps/run_output.cpp)
+target_link_libraries(hygipo PRIVATE hygipo_quadcopter CLI11::CLI11 OpenMP::OpenMP_CXX)
+target_compile_definitions(hygipo PRIVATE
+  HYGIPO_PYTHON="${HYGIPO_PYTHON}"
+  HYGIPO_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/python/plot_results.py")
+
+if(HYGIPO_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_executable(hygipo_tests
+    tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
+    tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp)
+  target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter GTest::gtest_main)
+  target_compile_definitions(hygipo_tests PRIVATE
+    HYGIPO_BINARY="$<TARGET_FILE:hygipo>"
+    HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+  add_dependencies(hygipo_tests hygipo)
+  include(GoogleTest)
+  gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
+endif()
+
+if(HYGIPO_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_executable(hygipo_bench bench/bench_update.cpp)
+  target_link_libraries(hygipo_bench PRIVATE hygipo_quadcopter benchmark::benchmark)
+endif()

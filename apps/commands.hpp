@@ -1,0 +1,32 @@
+// The tool's subcommands.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace hygipo::app {
+
+struct TrainOptions {
+  std::string config_path;  ///< --config (new run)
+  std::string out_dir;      ///< --out (new run)
+  std::string resume_dir;   ///< --resume (continue a run)
+  long long seed = -1;      ///< --seed (-1: config's)
+  int threads = 0;          ///< --threads (0: default/recorded)
+  int trials = 0;           ///< --trials override (0: config's)
+  int updates = -1;         ///< --updates override (-1: config's)
+  bool quiet = false;
+  bool no_plots = false;
+  int stop_after_updates = -1;  ///< testing aid: stop the process after this many updates
+};
+int run_train(const TrainOptions& o);
+/// run_train, mapping a requested stop (--stop-after-updates) to exit code 3.
+int run_train_entry(const TrainOptions& o);
+
+struct RolloutOptions {
+  std::string policy_path, out_path, config_path, system = "real";
+  std::vector<double> waypoint;
+  bool force = false;
+};
+int run_rollout(const RolloutOptions& o);
+
+}  // namespace hygipo::app

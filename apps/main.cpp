@@ -1,0 +1,64 @@
+// hygipo: sample-efficient policy learning with hybrid gradients (HyGIPO).
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "commands.hpp"
+#include "hygipo/types.hpp"
+
+int main(int argc, char** argv) {
+  using namespace hygipo::app;
+  CLI::App app{"hygipo: Hybrid Gradient-based Iterative Policy Optimization"};
+  app.require_subcommand(1);
+
+  TrainOptions train;
+  auto* t = app.add_subcommand("train", "Run the learning experiment (paper protocol)");
+  t->add_option("--config", train.config_path, "Config file (JSON), e.g. configs/paper_sim.json");
+  t->add_option("--out", train.out_dir, "New output directory");
+  t->add_option("--resume", train.resume_dir, "Continue the interrupted run in this directory");
+  t->add_option("--seed", train.seed, "Base seed S: trials use S, S+1, … (default: config's, 0)")
+      ->check(CLI::NonNegativeNumber);
+  t->add_option("--threads", train.threads, "Worker threads (default 2; resume: the run's)")
+      ->check(CLI::PositiveNumber);
+  t->add_option("--trials", train.trials, "Override experiment.trials")->check(CLI::PositiveNumber);
+  t->add_option("--updates", train.updates, "Override experiment.updates")
+      ->check(CLI::NonNegativeNumber);
+  t->add_flag("--quiet", train.quiet, "Print only errors and the final summary line");
+  t->add_flag("--no-plots", train.no_plots, "Skip the PNG plots");
+  t->add_option("--stop-after-updates", train.stop_after_updates,
+                "Stop after this many updates in this process (to test --resume)")
+      ->group("");
+
+  RolloutOptions ro;
+  auto* r = app.add_subcommand("rollout", "Write one trajectory of a policy to CSV");
+  r->add_option("--policy", ro.policy_path, "Policy file (hygipo-policy JSON)")->required();
+  r->add_option("--waypoint", ro.waypoint, "Waypoint X,Y,Z in metres")
+      ->required()
+      ->delimiter(',')
+      ->expected(3);
+  r->add_option("--system", ro.system, "real (f_R) or nominal (f_A)")
+      ->check(CLI::IsMember({"real", "nominal"}));
+  r->add_option("--out", ro.out_path, "Output CSV file")->required();
+  r->add_option("--config", ro.config_path, "Config file for the system parameters (default: spec)");
+  r->add_flag("--force", ro.force, "Overwrite an existing output file");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::cerr << "hygipo: error: " << e.what() << " (run 'hygipo " <<
+        (app.get_subcommands().empty() ? "" : app.get_subcommands()[0]->get_name() + " ")
+              << "--help')\n";
+    return 2;
+  }
+  try {
+    if (*t) return run_train_entry(train);
+    if (*r) return run_rollout(ro);
+  } catch (const hygipo::InputError& e) {
+    std::cerr << "hygipo: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "hygipo: internal error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,300 @@
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+#include <thread>
+
+#include "commands.hpp"
+#include "hygipo/blas.hpp"
+#include "hygipo/io.hpp"
+#include "hygipo/quadcopter/benchmark.hpp"
+#include "run_output.hpp"
+
+namespace hygipo::app {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+const std::vector<std::string>& state_names() {
+  static const std::vector<std::string> names{"px",  "py",  "pz",  "r00", "r01", "r02",
+                                              "r10", "r11", "r12", "r20", "r21", "r22",
+                                              "vx",  "vy",  "vz",  "wx",  "wy",  "wz"};
+  return names;
+}
+
+std::string trajectory_header(bool with_index) {
+  std::string h = with_index ? "waypoint_index,t" : "t";
+  for (const auto& n : state_names()) h += "," + n;
+  return h + ",u_x,u_y,u_z\n";
+}
+
+/// Policy outputs h(x_t) at every state of the trajectory (the last one is not applied).
+Matrix policy_outputs(const Policy& policy, const Vector& theta, const Trajectory& tr) {
+  Matrix out(policy.output_dim(), tr.states.cols());
+  auto data = policy.make_data();
+  Vector u(policy.output_dim());
+  for (Index t = 0; t < tr.states.cols(); ++t) {
+    if (!tr.states.col(t).allFinite()) {
+      out.col(t).setConstant(std::numeric_limits<double>::quiet_NaN());
+      continue;
+    }
+    policy.evaluate(tr.states.col(t), tr.reference, theta, *data, u);
+    out.col(t) = u;
+  }
+  return out;
+}
+
+struct StopRequested {};
+
+std::string format_seconds(double s) {
+  std::ostringstream o;
+  o << std::fixed << std::setprecision(s < 10 ? 2 : 1) << s << " s";
+  return o.str();
+}
+
+json mean_std_json(const std::vector<double>& v) {
+  const MeanStd m = mean_std(v);
+  return {{"mean", m.mean}, {"std", m.std}};
+}
+
+/// summary.json: across-trial statistics at every evaluation point and at the end.
+json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkConfig& cfg,
+                  double wall_seconds) {
+  json s;
+  s["format"] = "hygipo-summary";
+  s["version"] = 1;
+  s["trials"] = trials.size();
+  s["seeds"] = json::array();
+  for (const auto& t : trials) s["seeds"].push_back(t.seed);
+  size_t points = trials.front().history.size();
+  for (const auto& t : trials) points = std::min(points, t.history.size());
+  s["evaluations"] = json::array();
+  for (size_t e = 0; e < points; ++e) {
+    std::vector<double> dist, cost, learn;
+    for (const auto& t : trials) {
+      dist.push_back(t.history[e].terminal_mean);
+      cost.push_back(t.history[e].test_cost);
+      if (e > 0) learn.push_back(t.history[e].learning_cost);
+    }
+    json p = {{"update", e},
+              {"samples", trials.front().history[e].samples},
+              {"terminal_distance", mean_std_json(dist)},
+              {"test_cost", mean_std_json(cost)}};
+    if (e > 0) p["learning_cost"] = mean_std_json(learn);
+    s["evaluations"].push_back(p);
+  }
+  std::vector<double> fdist, fcost;
+  std::vector<int> fsamples;
+  for (const auto& t : trials) {
+    fdist.push_back(t.history.back().terminal_mean);
+    fcost.push_back(t.history.back().test_cost);
+    fsamples.push_back(t.history.back().samples);
+  }
+  s["final_terminal_distance"] = mean_std_json(fdist);
+  s["final_test_cost"] = mean_std_json(fcost);
+  s["final_samples"] = fsamples;
+  s["stopped_early"] = json::array();
+  for (const auto& t : trials)
+    if (!t.stop_reason.empty()) s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_reason}});
+  s["wall_seconds_this_process"] = wall_seconds;
+  s["paper_reference"] = {{"final_terminal_distance_100_samples", {{"mean", 0.20}, {"std", 0.07}}}};
+  (void)cfg;
+  return s;
+}
+
+void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
+                         const quad::Benchmark& bench, const fs::path& dir) {
+  write_policy_file((dir / "final_policy.json").string(), *bench.policy, s.theta);
+  std::ostringstream wp;
+  wp << std::setprecision(17) << "index,x,y,z\n";
+  for (size_t i = 0; i < s.test_references.size(); ++i)
+    wp << i << ',' << s.test_references[i][0] << ',' << s.test_references[i][1] << ','
+       << s.test_references[i][2] << '\n';
+  write_text_file_atomic((dir / "test_waypoints.csv").string(), wp.str());
+  // Fig. 3 style: the final policy on the first 15 test waypoints.
+  const size_t shown = std::min<size_t>(15, s.test_references.size());
+  std::vector<Vector> refs(s.test_references.begin(), s.test_references.begin() + static_cast<long>(shown));
+  const std::vector<Trajectory> trajs = runner.rollouts(s.theta, refs);
+  std::string csv = trajectory_header(true);
+  const double dt = bench.nominal->dynamics().params.dt;
+  for (size_t i = 0; i < trajs.size(); ++i)
+    csv += trajectory_csv(trajs[i], policy_outputs(*bench.policy, s.theta, trajs[i]), dt,
+                          state_names(), true, static_cast<int>(i));
+  write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
+}
+
+bool directory_has_files(const fs::path& p) {
+  std::error_code ec;
+  return fs::exists(p, ec) && fs::is_directory(p, ec) && !fs::is_empty(p, ec);
+}
+
+}  // namespace
+
+int run_train(const TrainOptions& o) {
+  const auto t_start = std::chrono::steady_clock::now();
+  const bool resume = !o.resume_dir.empty();
+  if (resume && (!o.config_path.empty() || !o.out_dir.empty()))
+    throw InputError("--resume DIR continues a run with its recorded config: drop --config/--out");
+  if (!resume && (o.config_path.empty() || o.out_dir.empty()))
+    throw InputError("train needs --config FILE and --out DIR (or --resume DIR)");
+  if (resume && (o.seed >= 0 || o.trials > 0 || o.updates >= 0))
+    throw InputError("--resume keeps the run's seed, trials and updates: drop --seed/--trials/--updates");
+
+  fs::path dir;
+  quad::BenchmarkConfig cfg;
+  json run;
+  if (resume) {
+    dir = o.resume_dir;
+    if (!fs::exists(dir / "run.json"))
+      throw InputError("--resume " + dir.string() +
+                       ": no run.json there (is this a hygipo train output directory?)");
+    run = read_json_file((dir / "run.json").string(), "run file");
+    cfg = quad::config_from_json(read_json_file((dir / "config.json").string(), "config"),
+                                 (dir / "config.json").string());
+    const int recorded = run.value("threads", 2);
+    cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
+    if (o.threads > 0 && o.threads != recorded && !o.quiet)
+      std::cerr << "hygipo: note: resuming with --threads " << o.threads << " (run used "
+                << recorded << "); results may differ in the last bits from an uninterrupted run\n";
+  } else {
+    dir = o.out_dir;
+    if (directory_has_files(dir))
+      throw InputError("--out " + dir.string() +
+                       " already exists and is not empty; choose a new directory, or continue "
+                       "that run with --resume " + dir.string());
+    if (fs::exists(dir) && !fs::is_directory(dir))
+      throw InputError("--out " + dir.string() + " exists and is not a directory");
+    cfg = quad::load_config(o.config_path);
+    if (o.seed >= 0) cfg.seed = static_cast<std::uint64_t>(o.seed);
+    if (o.trials > 0) cfg.trials = o.trials;
+    if (o.updates >= 0) cfg.trial.updates = o.updates;
+    cfg.trial.threads = o.threads > 0 ? o.threads : 2;
+    cfg.validate();
+    fs::create_directories(dir);
+    write_text_file_atomic((dir / "config.json").string(), quad::config_to_json(cfg).dump(2) + "\n");
+    run = {{"format", "hygipo-run"},
+           {"version", 1},
+           {"seed", cfg.seed},
+           {"threads", cfg.trial.threads},
+           {"trials", cfg.trials},
+           {"config_source", o.config_path}};
+    write_text_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+  }
+  cfg.learner.threads = cfg.trial.threads;
+  set_blas_threads(cfg.trial.threads);
+
+  const quad::Benchmark bench = quad::make_benchmark(cfg);
+  TrialRunner runner(bench.nominal, bench.policy, bench.real, bench.task, bench.waypoints,
+                     cfg.learner, cfg.trial);
+  std::vector<TrialState> states;
+  int updates_this_process = 0;
+  for (int trial = 0; trial < cfg.trials; ++trial) {
+    const fs::path tdir = dir / ("trial_" + std::to_string(trial));
+    fs::create_directories(tdir);
+    const fs::path ckpt = tdir / "checkpoint.json";
+    TrialState s;
+    if (fs::exists(ckpt)) {
+      s = trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
+    } else {
+      s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
+                              *bench.waypoints, cfg.trial.test_references);
+    }
+    if (!s.finished) {
+      TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,
+                               bench.waypoints, cfg.learner, cfg.trial);
+      trial_runner.run(s, [&](const TrialState& st) {
+        write_text_file_atomic(ckpt.string(), trial_state_to_json(st).dump() + "\n");
+        write_text_file_atomic((tdir / "metrics.csv").string(), metrics_csv(st));
+        const IterationMetrics& m = st.history.back();
+        if (!o.quiet) {
+          std::ostringstream line;
+          line << std::fixed << std::setprecision(4) << "[trial " << trial + 1 << "/" << cfg.trials
+               << "] update " << std::setw(3) << m.update << "/" << cfg.trial.updates
+               << "  samples " << std::setw(4) << m.samples << "  test distance "
+               << m.terminal_mean << " ± " << m.terminal_std << " m  test cost "
+               << std::setprecision(2) << m.test_cost;
+          if (m.update > 0)
+            line << "  radius " << std::setprecision(4) << m.update_record.radius_used << "  "
+                 << format_seconds(m.update_record.total_seconds);
+          if (!m.update_record.event.empty()) line << "  [" << m.update_record.event << "]";
+          std::cout << line.str() << std::endl;
+        }
+        if (m.update > 0) ++updates_this_process;
+        if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
+            !(st.finished))
+          throw StopRequested{};
+      });
+    }
+    if (!s.stop_reason.empty())
+      std::cerr << "hygipo: trial " << trial << ": " << s.stop_reason << "\n";
+    write_trial_outputs(s, runner, bench, tdir);
+    states.push_back(std::move(s));
+    if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
+        trial + 1 < cfg.trials)
+      throw StopRequested{};
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  const json summary = make_summary(states, cfg, wall);
+  write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");
+  std::cout << std::fixed << std::setprecision(4) << "hygipo: " << states.size() << " trial(s), "
+            << "final terminal distance " << summary["final_terminal_distance"]["mean"].get<double>()
+            << " ± " << summary["final_terminal_distance"]["std"].get<double>() << " m after "
+            << states.front().history.back().samples << " samples; wrote " << dir.string() << " ("
+            << format_seconds(wall) << ")" << std::endl;
+  if (!o.no_plots) {
+    const std::string py = std::getenv("HYGIPO_PYTHON") ? std::getenv("HYGIPO_PYTHON") : HYGIPO_PYTHON;
+    const std::string cmd = "\"" + py + "\" \"" + HYGIPO_PLOT_SCRIPT + "\" \"" + dir.string() + "\"";
+    if (std::system(cmd.c_str()) != 0)
+      std::cerr << "hygipo: warning: plotting failed; results are complete. Retry with: " << cmd
+                << "\n";
+  }
+  return 0;
+}
+
+
+
+int run_rollout(const RolloutOptions& o) {
+  if (o.waypoint.size() != 3) throw InputError("--waypoint needs X,Y,Z");
+  if (fs::exists(o.out_path) && !o.force)
+    throw InputError("--out " + o.out_path + " exists; choose another file or add --force");
+  quad::BenchmarkConfig cfg;
+  if (!o.config_path.empty()) cfg = quad::load_config(o.config_path);
+  const quad::Benchmark bench = quad::make_benchmark(cfg);
+  const PolicyFile pf = read_policy_file(o.policy_path);
+  if (pf.layers != bench.policy->layers())
+    throw InputError("policy file " + o.policy_path + ": layers do not match the config's network (" +
+                     json(bench.policy->layers()).dump() + ")");
+  if (!pf.reference_inputs.empty() && pf.reference_inputs != bench.policy->reference_inputs())
+    throw InputError("policy file " + o.policy_path + ": reference_inputs must be [0, 1, 2]");
+  const Eigen::Vector3d p(o.waypoint[0], o.waypoint[1], o.waypoint[2]);
+  const Vector ref = quad::waypoint_reference(p);
+  const quad::QuadModel& model = o.system == "real" ? *bench.real_model : *bench.nominal;
+  std::shared_ptr<const NominalModel> shared(std::shared_ptr<const NominalModel>{}, &model);
+  ModelRealSystem system(shared);
+  const Trajectory tr = system.rollout(*bench.policy, pf.theta, bench.task.initial_state, ref,
+                                       bench.task.horizon);
+  const std::string csv =
+      trajectory_header(false) +
+      trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
+                     bench.nominal->dynamics().params.dt, state_names(), false, 0);
+  write_text_file_atomic(o.out_path, csv);
+  return 0;
+}
+
+}  // namespace hygipo::app
+
+int hygipo::app::run_train_entry(const TrainOptions& o) {
+  try {
+    return run_train(o);
+  } catch (const StopRequested&) {
+    const std::string dir = o.resume_dir.empty() ? o.out_dir : o.resume_dir;
+    std::cerr << "hygipo: stopped on request after " << o.stop_after_updates
+              << " update(s); continue with: hygipo train --resume " << dir << "\n";
+    return 3;
+  }
+}

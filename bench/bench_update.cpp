@@ -1,0 +1,71 @@
+// Benchmarks of one full HyGIPO update on the paper benchmark (4 rollouts × 400 steps, 1859
+// parameters, state constraints on) and of its phases. Run: build/hygipo_bench
+#include <benchmark/benchmark.h>
+
+#include "hygipo/blas.hpp"
+#include "hygipo/quadcopter/benchmark.hpp"
+
+namespace {
+using namespace hygipo;
+
+struct Fixture {
+  quad::BenchmarkConfig config;
+  quad::Benchmark bench;
+  Vector theta;
+  std::vector<Trajectory> batch;
+  explicit Fixture(int threads) {
+    config.learner.threads = threads;
+    if (const char* e = std::getenv("HYGIPO_BENCH_EPS")) config.learner.step_regularization = std::atof(e);
+    config.trial.threads = threads;
+    bench = quad::make_benchmark(config);
+    // A policy a few updates into training: start from the default init and take 3 updates so
+    // the batch moves and constraints matter.
+    Rng rng(0, 0), wrng(0, 1);
+    theta = bench.policy->initial_parameters(rng);
+    for (int i = 0; i < 4; ++i) {
+      const Vector ref = bench.waypoints->sample(wrng);
+      batch.push_back(bench.real->rollout(*bench.policy, theta, bench.task.initial_state, ref,
+                                          bench.task.horizon));
+    }
+  }
+};
+
+void BM_FullUpdate(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  Fixture f(threads);
+  double lin = 0, lifted = 0, build = 0, solve = 0, check = 0, rollout = 0;
+  for (auto _ : state) {
+    Learner learner(f.bench.nominal, f.bench.policy, f.bench.task, f.config.learner);
+    Vector theta = f.theta;
+    auto t0 = std::chrono::steady_clock::now();
+    std::vector<Trajectory> batch(4);
+#pragma omp parallel for num_threads(threads)
+    for (int i = 0; i < 4; ++i)
+      batch[i] = f.bench.real->rollout(*f.bench.policy, theta, f.bench.task.initial_state,
+                                       f.batch[i].reference, f.bench.task.horizon);
+    rollout += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    UpdateRecord rec = learner.update(batch, theta);
+    lin += rec.linearization_seconds;
+    lifted += rec.lifted_seconds;
+    build += rec.qp_build_seconds;
+    solve += rec.qp_solve_seconds;
+    check += rec.check_seconds;
+    state.counters["qp_iter"] = rec.qp_iterations;
+    state.counters["working_set"] = rec.qp_working_set;
+    state.counters["reopt"] = rec.reoptimizations;
+    state.counters["ratio"] = rec.ratio;
+    benchmark::DoNotOptimize(theta.data());
+  }
+  const double it = static_cast<double>(state.iterations());
+  state.counters["rollout_s"] = rollout / it;
+  state.counters["linearize_s"] = lin / it;
+  state.counters["lifted_s"] = lifted / it;
+  state.counters["qp_build_s"] = build / it;
+  state.counters["qp_solve_s"] = solve / it;
+  state.counters["tr_check_s"] = check / it;
+}
+BENCHMARK(BM_FullUpdate)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,87 @@
+// The learning loop of one trial (benchmark spec §6): rollouts on the real system, HyGIPO
+// updates, test evaluations, numerical-trouble handling and a checkpointable state. Generic:
+// everything application-specific comes in through the interfaces.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hygipo/learner.hpp"
+
+namespace hygipo {
+
+struct TrialSettings {
+  int updates = 25;            ///< updates per trial
+  int batch_size = 4;          ///< real rollouts per update
+  int test_references = 50;    ///< test rollouts per evaluation
+  /// Consecutive updates whose step was rejected (diverged rollouts or unsolved QP) after which
+  /// the trial stops with a message; the checkpoint stays valid.
+  int max_consecutive_failures = 6;
+  int threads = 1;
+  void validate() const;
+};
+
+/// Metrics of one evaluation point (spec §6): after `update` updates and `samples` real rollouts.
+struct IterationMetrics {
+  int update = 0;
+  int samples = 0;
+  double learning_cost = 0;         ///< mean J of the batch rolled out with the pre-update θ (NaN at 0)
+  double test_cost = 0;             ///< mean J over the test rollouts
+  double terminal_mean = 0, terminal_std = 0;  ///< terminal distance over the test references
+  int test_diverged = 0;            ///< test rollouts that diverged (excluded from the means)
+  int batch_diverged = 0;           ///< batch rollouts that diverged
+  UpdateRecord update_record;       ///< empty at update 0
+  double rollout_seconds = 0;       ///< wall time of the batch rollouts
+  double test_seconds = 0;
+};
+
+/// Everything needed to continue a trial bitwise.
+struct TrialState {
+  int trial = 0;
+  std::uint64_t seed = 0;
+  int completed_updates = 0;
+  bool finished = false;
+  std::string stop_reason;        ///< empty unless the trial stopped early
+  Vector theta;
+  Vector previous_theta;          ///< θ before the last accepted step (for rejection), may be empty
+  Rng training_rng;
+  std::vector<Vector> test_references;
+  int consecutive_failures = 0;
+  LearnerState learner;
+  std::vector<IterationMetrics> history;
+};
+
+/// Derivation of the random streams from the trial seed s: θ init from Rng(s, 0), training
+/// references from Rng(s, 1), test references from Rng(s, 2) (drawn once per trial).
+TrialState initial_trial_state(int trial, std::uint64_t seed, const Policy& policy,
+                               const ReferenceSampler& test_sampler, int test_references);
+
+class TrialRunner {
+ public:
+  TrialRunner(std::shared_ptr<const NominalModel> model, std::shared_ptr<const Policy> policy,
+              std::shared_ptr<const RealSystem> real, TaskSpec task,
+              std::shared_ptr<const ReferenceSampler> training_sampler, LearnerSettings learner,
+              TrialSettings trial);
+
+  /// Evaluates the initial θ if the history is empty, then runs updates until `updates` are
+  /// done or the trial stops; `on_checkpoint(state)` runs after every evaluation point.
+  void run(TrialState& state, const std::function<void(const TrialState&)>& on_checkpoint);
+
+  /// Test evaluation of θ: fills test cost, terminal distance statistics and divergence count.
+  void evaluate(const Vector& theta, const std::vector<Vector>& references,
+                IterationMetrics& m, std::vector<Trajectory>* trajectories = nullptr) const;
+  std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs) const;
+
+ private:
+  std::shared_ptr<const NominalModel> model_;
+  std::shared_ptr<const Policy> policy_;
+  std::shared_ptr<const RealSystem> real_;
+  TaskSpec task_;
+  std::shared_ptr<const ReferenceSampler> training_sampler_;
+  TrialSettings trial_;
+  Learner learner_;
+};
+
+}  // namespace hygipo

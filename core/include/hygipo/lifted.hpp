@@ -1,0 +1,69 @@
+// Linearization of f_A along a measured trajectory (eqs. 4–5) and the lifted sensitivities
+// (eqs. 6–9, benchmark spec §5):
+//   A(t) = ∂f_A/∂x + ∂f_A/∂u ∂h/∂x,  B(t) = ∂f_A/∂u ∂h/∂θ  at the measured (x_t, u_t);
+//   M_θ(t) = A(t) M_θ(t−1) + B(t), M_θ(−1) = 0        (block t predicts x̂_{t+1});
+//   M_x0(t) = A(t) M_x0(t−1),       M_x0(−1) = I;
+//   N_θ(t) = ∂h/∂x(t) M_θ(t−1) + ∂h/∂θ(t),  N_x0(t) = ∂h/∂x(t) M_x0(t−1)  (block t predicts û_t).
+// Only the rows that the cost and the constraints use are stored; the full 18-row recursion runs
+// in a two-buffer workspace.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "hygipo/interfaces.hpp"
+
+namespace hygipo {
+
+/// Which components of x_{t+1} and u_t the lifted matrices keep.
+struct SensitivityRows {
+  std::vector<int> cost_states;        ///< kept in `cost_*`
+  std::vector<int> constraint_states;  ///< kept in `constraint_*`
+  std::vector<int> constraint_inputs;  ///< kept in `input_*`
+  static SensitivityRows for_task(const TaskSpec& task);
+};
+
+/// Lifted matrices of one trajectory. Row block t−1 (t = 1 … N) of a state matrix belongs to
+/// x_t; row block t (t = 0 … N−1) of an input matrix belongs to u_t. Rows within a block follow
+/// the order of the selected components.
+struct LiftedSensitivities {
+  Matrix cost_theta, cost_x0;              ///< (N·|cost|) × k, (N·|cost|) × n
+  Matrix constraint_theta, constraint_x0;  ///< (N·|con|) × k, (N·|con|) × n
+  Matrix input_theta, input_x0;            ///< (N·|in|) × k,  (N·|in|) × n
+};
+
+/// Preallocated scratch memory for one thread.
+class LinearizationWorkspace {
+ public:
+  LinearizationWorkspace(const NominalModel& model, const Policy& policy);
+
+ private:
+  friend class Linearizer;
+  Matrix f_x, f_u, h_x, h_theta, A;
+  Matrix m_prev, m_next;    // n × k
+  Matrix mx_prev, mx_next;  // n × n
+  Matrix n_theta;           // m × k
+  Vector u, x_next;
+  std::unique_ptr<PolicyData> policy_data;
+};
+
+struct LinearizationTimings {
+  double jacobians_seconds = 0;  ///< f_A AD Jacobians and policy Jacobians
+  double recursion_seconds = 0;  ///< the lifted recursion
+};
+
+class Linearizer {
+ public:
+  Linearizer(const NominalModel& model, const Policy& policy, SensitivityRows rows);
+  /// Fills `out` (resized on first use, reused afterwards) along the measured `traj` with θ.
+  LinearizationTimings compute(const Trajectory& traj, const Vector& theta,
+                               LinearizationWorkspace& ws, LiftedSensitivities& out) const;
+  const SensitivityRows& rows() const { return rows_; }
+
+ private:
+  const NominalModel& model_;
+  const Policy& policy_;
+  SensitivityRows rows_;
+};
+
+}  // namespace hygipo

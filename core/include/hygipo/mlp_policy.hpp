@@ -1,0 +1,56 @@
+// Multilayer perceptron policy u = h([x, x_ref[S]]; θ): tanh hidden layers, linear output.
+// θ is flat in PyTorch state_dict order: W1 (out×in, row-major), b1, W2, b2, …; the default
+// initialization is nn.Linear's, every weight and bias ~ U(−1/√fan_in, 1/√fan_in).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "hygipo/interfaces.hpp"
+
+namespace hygipo {
+
+class MlpPolicy final : public Policy {
+ public:
+  /// layers = {input, hidden…, output}; input must equal state_dim + reference_inputs.size();
+  /// reference_inputs are the components of x_ref fed to the network after x.
+  MlpPolicy(std::vector<int> layers, int state_dim, int reference_dim,
+            std::vector<int> reference_inputs);
+
+  int state_dim() const override { return state_dim_; }
+  int reference_dim() const override { return reference_dim_; }
+  int output_dim() const override { return layers_.back(); }
+  int num_params() const override { return num_params_; }
+  const std::vector<int>& layers() const { return layers_; }
+  const std::vector<int>& reference_inputs() const { return reference_inputs_; }
+
+  std::unique_ptr<PolicyData> make_data() const override;
+  Vector initial_parameters(Rng& rng) const override;
+  void evaluate(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& ref,
+                const Vector& theta, PolicyData& data, Eigen::Ref<Vector> u) const override;
+  void jacobians(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& ref,
+                 const Vector& theta, PolicyData& data, Eigen::Ref<Vector> u,
+                 Eigen::Ref<Matrix> du_dx, Eigen::Ref<Matrix> du_dtheta) const override;
+
+ private:
+  struct Data;
+  void forward(const Eigen::Ref<const Vector>& x, const Eigen::Ref<const Vector>& ref,
+               const Vector& theta, Data& d) const;
+  std::vector<int> layers_;
+  int state_dim_, reference_dim_;
+  std::vector<int> reference_inputs_;
+  std::vector<Index> weight_offset_, bias_offset_;
+  int num_params_ = 0;
+};
+
+/// Policy files: {"format": "hygipo-policy", "version": 1, "layers": [...], "activation": "tanh",
+/// "theta": [...]} (+ optional "reference_inputs"). Errors are InputError naming file and fix.
+struct PolicyFile {
+  std::vector<int> layers;
+  std::vector<int> reference_inputs;
+  Vector theta;
+};
+PolicyFile read_policy_file(const std::string& path);
+void write_policy_file(const std::string& path, const MlpPolicy& policy, const Vector& theta);
+
+}  // namespace hygipo

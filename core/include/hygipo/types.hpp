@@ -1,0 +1,34 @@
+// Basic linear-algebra aliases and the measured trajectory record shared by every component.
+#pragma once
+
+#include <Eigen/Core>
+#include <stdexcept>
+#include <string>
+
+namespace hygipo {
+
+using Vector = Eigen::VectorXd;
+using Matrix = Eigen::MatrixXd;
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Index = Eigen::Index;
+
+/// Error for bad user input at a boundary (config, CLI, files, protocol): the message says what is
+/// wrong and how to fix it. The tool maps it to exit code 2.
+class InputError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// One rollout: states x_0 … x_N (columns of `states`, n × (N+1)) and the inputs u_0 … u_{N-1}
+/// applied over each step (columns of `inputs`, m × N), toward the reference `reference`.
+struct Trajectory {
+  Matrix states;
+  Matrix inputs;
+  Vector reference;
+
+  Index horizon() const { return inputs.cols(); }
+  /// True when every state and input entry is finite.
+  bool is_finite() const { return states.allFinite() && inputs.allFinite(); }
+};
+
+}  // namespace hygipo

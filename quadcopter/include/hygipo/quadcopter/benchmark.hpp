@@ -1,0 +1,59 @@
+// The quadcopter waypoint benchmark (benchmark spec): configuration with the spec's defaults,
+// its validated loading from JSON, and the construction of f_A, f_R, policy, task and samplers.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <memory>
+#include <string>
+
+#include "hygipo/experiment.hpp"
+#include "hygipo/mlp_policy.hpp"
+#include "hygipo/model_system.hpp"
+#include "hygipo/quadcopter/dynamics.hpp"
+
+namespace hygipo::quad {
+
+struct TaskConfig {
+  int horizon = 400;                                   ///< N steps of dt
+  Eigen::Vector3d start_position{0.0, 0.0, 0.1};       ///< hover start, m
+  Eigen::Vector3d waypoint_low{0.0, 0.0, 0.1};         ///< waypoint box, m
+  Eigen::Vector3d waypoint_high{1.0, 1.0, 1.1};
+  double running_position_weight = 1.0;                ///< Q on p, 1/m²
+  double terminal_position_weight = 1000.0;            ///< P on p, 1/m²
+  double max_velocity = 1.5;                           ///< |v_i| bound, m/s (inf = none)
+  double max_angular_rate = 4.0;                       ///< |ω_i| bound, rad/s (inf = none)
+};
+
+struct BenchmarkConfig {
+  QuadParams nominal;              ///< f_A and the onboard controller
+  double real_mass_scale = 1.2;    ///< f_R mass = scale · nominal mass
+  double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
+  TaskConfig task;
+  std::vector<int> hidden_layers{32, 32};
+  LearnerSettings learner;
+  TrialSettings trial;
+  int trials = 5;
+  std::uint64_t seed = 0;
+  void validate() const;
+};
+
+/// Loads a config file over the defaults. Unknown keys, wrong types and out-of-range values
+/// throw InputError naming the file, the key and the fix.
+BenchmarkConfig load_config(const std::string& path);
+BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& source);
+nlohmann::json config_to_json(const BenchmarkConfig& c);
+
+struct Benchmark {
+  std::shared_ptr<const QuadModel> nominal;
+  std::shared_ptr<const QuadModel> real_model;
+  std::shared_ptr<const ModelRealSystem> real;
+  std::shared_ptr<const MlpPolicy> policy;
+  TaskSpec task;
+  std::shared_ptr<const BoxReferenceSampler> waypoints;
+};
+Benchmark make_benchmark(const BenchmarkConfig& c);
+
+/// Reference x_ref = [p_ref, 0…] for a waypoint.
+Vector waypoint_reference(const Eigen::Vector3d& p);
+
+}  // namespace hygipo::quad
