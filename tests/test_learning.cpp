@@ -1,1 +1,92 @@
+// End to end on the quadcopter benchmark: a short seeded run lowers the test terminal distance;
+// an interrupted and resumed CLI run equals an uninterrupted one bitwise.
+#include <gtest/gtest.h>
 
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "hygipo/quadcopter/benchmark.hpp"
+
+namespace {
+using namespace hygipo;
+namespace fs = std::filesystem;
+
+TEST(QuadLearning, ShortSeededRunLowersTestDistance) {
+  quad::BenchmarkConfig cfg;
+  cfg.trial.updates = 6;
+  cfg.trial.test_references = 10;
+  cfg.trial.threads = 2;
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  TrialRunner runner(b.nominal, b.policy, b.real, b.task, b.waypoints, cfg.learner, cfg.trial);
+  TrialState st = initial_trial_state(0, 0, *b.policy, *b.waypoints, cfg.trial.test_references);
+  runner.run(st, [](const TrialState&) {});
+  const double first = st.history.front().terminal_mean, last = st.history.back().terminal_mean;
+  EXPECT_LT(last, 0.4 * first) << first << " -> " << last;
+  EXPECT_LT(last, 0.25);
+  for (const auto& m : st.history) EXPECT_EQ(m.test_diverged, 0);
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+/// metrics.csv without the wall-time columns (which legitimately differ between runs).
+std::string metrics_without_timings(const fs::path& p) {
+  std::istringstream in(slurp(p));
+  std::string line, out;
+  std::vector<bool> keep;
+  bool header = true;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ls(line);
+    std::string c;
+    while (std::getline(ls, c, ',')) cells.push_back(c);
+    if (header) {
+      for (const auto& h : cells) keep.push_back(h.find("seconds") == std::string::npos);
+      header = false;
+    }
+    for (size_t i = 0; i < cells.size() && i < keep.size(); ++i)
+      if (keep[i]) out += cells[i] + ",";
+    out += "\n";
+  }
+  return out;
+}
+
+int run(const std::string& args) {
+  const std::string cmd = std::string(HYGIPO_BINARY) + " " + args + " > /dev/null 2>&1";
+  const int rc = std::system(cmd.c_str());
+  return WEXITSTATUS(rc);
+}
+
+TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
+  const fs::path base = fs::temp_directory_path() / ("hygipo_resume_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  // A small run that still exercises every piece of learner state (replay memory, radius).
+  const fs::path cfg = base / "cfg.json";
+  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4},
+                           "learner": {"replay_batches": 2}})";
+  const std::string common = "--config " + cfg.string() + " --threads 2 --no-plots --quiet --seed 5";
+  ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
+  ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
+  ASSERT_FALSE(fs::exists(base / "cut" / "summary.json"));
+  ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet --stop-after-updates 2"), 3);
+  ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
+  for (const char* t : {"trial_0", "trial_1"}) {
+    EXPECT_EQ(slurp(base / "full" / t / "final_policy.json"), slurp(base / "cut" / t / "final_policy.json"));
+    EXPECT_EQ(metrics_without_timings(base / "full" / t / "metrics.csv"),
+              metrics_without_timings(base / "cut" / t / "metrics.csv"));
+    EXPECT_EQ(slurp(base / "full" / t / "test_trajectories.csv"),
+              slurp(base / "cut" / t / "test_trajectories.csv"));
+  }
+  const std::string s = slurp(base / "cut" / "summary.json");
+  EXPECT_NE(s.find("final_terminal_distance"), std::string::npos);
+  fs::remove_all(base);
+}
+
+}  // namespace

@@ -1,1 +1,102 @@
+// Lifted sensitivities (spec §5): the prediction X + M_θ θ̂ + M_x0 x̂0 against actual rollouts of
+// the model itself; the error must be second order in the perturbation.
+#include <gtest/gtest.h>
 
+#include "double_integrator.hpp"
+#include "hygipo/lifted.hpp"
+#include "hygipo/quadcopter/benchmark.hpp"
+
+namespace {
+using namespace hygipo;
+
+SensitivityRows all_rows(int n, int m) {
+  SensitivityRows r;
+  for (int i = 0; i < n; ++i) r.cost_states.push_back(i), r.constraint_states.push_back(i);
+  for (int i = 0; i < m; ++i) r.constraint_inputs.push_back(i);
+  return r;
+}
+
+/// Stacks x_1 … x_N (state rows) and u_0 … u_{N−1} of a trajectory, in the lifted row order.
+Vector stacked_states(const Trajectory& t) {
+  return Eigen::Map<const Vector>(t.states.data() + t.states.rows(), t.states.size() - t.states.rows());
+}
+Vector stacked_inputs(const Trajectory& t) {
+  return Eigen::Map<const Vector>(t.inputs.data(), t.inputs.size());
+}
+
+struct PredictionErrors {
+  double state, input;
+};
+
+/// |actual − (measured + first-order prediction)|∞ for a step h along (dθ, dx0).
+PredictionErrors prediction_error(const NominalModel& model, const Policy& policy,
+                                  const Vector& theta, const Vector& x0, const Vector& ref,
+                                  int N, const Vector& dtheta, const Vector& dx0, double h,
+                                  double* first_order_size = nullptr) {
+  ModelRealSystem sys(std::shared_ptr<const NominalModel>(std::shared_ptr<const NominalModel>{}, &model));
+  const Trajectory base = sys.rollout(policy, theta, x0, ref, N);
+  Linearizer lin(model, policy, all_rows(model.state_dim(), model.input_dim()));
+  LinearizationWorkspace ws(model, policy);
+  LiftedSensitivities L;
+  lin.compute(base, theta, ws, L);
+  const Trajectory moved = sys.rollout(policy, theta + h * dtheta, x0 + h * dx0, ref, N);
+  const Vector dX = L.cost_theta * (h * dtheta) + L.cost_x0 * (h * dx0);
+  const Vector dU = L.input_theta * (h * dtheta) + L.input_x0 * (h * dx0);
+  // The constraint rows were asked for the same components: they must equal the cost rows.
+  EXPECT_EQ(L.cost_theta, L.constraint_theta);
+  if (first_order_size) *first_order_size = dX.lpNorm<Eigen::Infinity>();
+  return {(stacked_states(moved) - stacked_states(base) - dX).lpNorm<Eigen::Infinity>(),
+          (stacked_inputs(moved) - stacked_inputs(base) - dU).lpNorm<Eigen::Infinity>()};
+}
+
+void expect_second_order(const NominalModel& model, const Policy& policy, const Vector& theta,
+                         const Vector& x0, const Vector& ref, int N, const Vector& dtheta,
+                         const Vector& dx0, double h) {
+  double size = 0;
+  const PredictionErrors e1 = prediction_error(model, policy, theta, x0, ref, N, dtheta, dx0, h, &size);
+  const PredictionErrors e2 = prediction_error(model, policy, theta, x0, ref, N, dtheta, dx0, h / 2);
+  EXPECT_GT(size, 1e-3);                // the perturbation really moves the trajectory
+  EXPECT_LT(e1.state, 0.05 * size);     // and first order explains most of it
+  // Halving the step quarters the error (ratio 4 for a second-order remainder).
+  EXPECT_GT(e1.state / e2.state, 3.0);
+  EXPECT_LT(e1.state / e2.state, 5.0);
+  EXPECT_GT(e1.input / e2.input, 3.0);
+  EXPECT_LT(e1.input / e2.input, 5.0);
+}
+
+TEST(LiftedSensitivities, QuadcopterPredictionIsSecondOrderAccurate) {
+  const quad::Benchmark b = quad::make_benchmark(quad::BenchmarkConfig{});
+  Rng rng(0, 0);
+  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
+  Vector dtheta(b.policy->num_params());
+  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
+  const Vector ref = quad::waypoint_reference({0.6, 0.4, 0.8});
+  expect_second_order(*b.nominal, *b.policy, theta, b.task.initial_state, ref, 100, dtheta,
+                      Vector::Zero(18), 4e-4);
+}
+
+TEST(LiftedSensitivities, QuadcopterStartStateTermPredicts) {
+  const quad::Benchmark b = quad::make_benchmark(quad::BenchmarkConfig{});
+  Rng rng(1, 0);
+  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
+  Vector dx0 = Vector::Zero(18);
+  dx0.head(3) << 1.0, -0.5, 0.8;   // start position offset
+  dx0.segment(12, 3) << 0.5, 0.2, -0.3;  // start velocity offset
+  const Vector ref = quad::waypoint_reference({0.3, 0.8, 0.6});
+  expect_second_order(*b.nominal, *b.policy, theta, b.task.initial_state, ref, 100,
+                      Vector::Zero(b.policy->num_params()), dx0, 1e-3);
+}
+
+TEST(LiftedSensitivities, GenericSystemPredictionIsSecondOrderAccurate) {
+  const test_systems::DoubleIntegratorModel model(test_systems::DoubleIntegrator{});
+  const auto policy = test_systems::double_integrator_policy();
+  Rng rng(2, 0);
+  const Vector theta = policy->initial_parameters(rng) * 3.0;
+  Vector dtheta(policy->num_params()), dx0(4);
+  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
+  dx0 << 0.3, -0.2, 0.1, 0.4;
+  const Vector ref = (Vector(4) << 1.0, 0.5, 0, 0).finished();
+  expect_second_order(model, *policy, theta, Vector::Zero(4), ref, 40, dtheta, dx0, 1e-2);
+}
+
+}  // namespace

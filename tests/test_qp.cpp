@@ -1,1 +1,138 @@
+// The update QP solver: KKT conditions of its solutions on random problems shaped like the
+// update (low-rank curvature, most of the box active, mostly inactive rows), and agreement
+// with ProxQP run directly on the full problem.
+#include <gtest/gtest.h>
 
+#include <proxsuite/proxqp/dense/dense.hpp>
+
+#include "hygipo/qp.hpp"
+#include "hygipo/rng.hpp"
+
+namespace {
+using namespace hygipo;
+
+struct RandomQp {
+  Matrix H, C1, C2;
+  Vector g, lb, ub;
+  std::vector<RowBlock> blocks;
+};
+
+RandomQp make_problem(std::uint64_t seed, int n, int rank, int rows, double row_bound) {
+  Rng rng(seed, 0);
+  RandomQp p;
+  Matrix V(rank, n);
+  for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1, 1);
+  p.H = V.transpose() * V;
+  p.H.diagonal().array() += 1e-2 * p.H.diagonal().mean();
+  p.g.resize(n);
+  for (int i = 0; i < n; ++i) p.g[i] = rng.uniform(-5, 5);
+  p.lb = Vector::Constant(n, -0.1);
+  p.ub = Vector::Constant(n, 0.1);
+  p.C1.resize(rows, n);
+  p.C2.resize(rows / 2, n);
+  for (Index i = 0; i < p.C1.size(); ++i) p.C1.data()[i] = rng.uniform(-1, 1);
+  for (Index i = 0; i < p.C2.size(); ++i) p.C2.data()[i] = rng.uniform(-1, 1);
+  // Bounds around 0 (z = 0 feasible), some one-sided, some tight.
+  RowBlock b1{&p.C1, Vector(rows), Vector(rows)}, b2{&p.C2, Vector(rows / 2), Vector(rows / 2)};
+  for (int r = 0; r < rows; ++r) {
+    b1.lo[r] = -row_bound * rng.uniform(0.2, 1.0);
+    b1.hi[r] = r % 5 == 0 ? std::numeric_limits<double>::infinity() : row_bound * rng.uniform(0.2, 1.0);
+  }
+  for (int r = 0; r < rows / 2; ++r) {
+    b2.lo[r] = -row_bound;
+    b2.hi[r] = row_bound;
+  }
+  p.blocks = {b1, b2};
+  return p;
+}
+
+/// Checks stationarity, primal and dual feasibility and complementarity.
+void expect_kkt(const RandomQp& p, const QpResult& r, double tol) {
+  ASSERT_EQ(r.status, QpStatus::Solved);
+  const Vector& z = r.z;
+  Vector grad = p.H * z + p.g + r.box_duals;
+  const double scale = 1 + p.g.lpNorm<Eigen::Infinity>();
+  for (size_t b = 0; b < p.blocks.size(); ++b) {
+    const auto& blk = p.blocks[b];
+    const Vector cz = (*blk.rows) * z;
+    grad += blk.rows->transpose() * r.row_duals[b];
+    for (Index i = 0; i < cz.size(); ++i) {
+      EXPECT_GE(cz[i], blk.lo[i] - tol);
+      EXPECT_LE(cz[i], blk.hi[i] + tol);
+      const double y = r.row_duals[b][i];
+      if (y > tol * scale) EXPECT_NEAR(cz[i], blk.hi[i], 1e-6);
+      if (y < -tol * scale) EXPECT_NEAR(cz[i], blk.lo[i], 1e-6);
+    }
+  }
+  EXPECT_LT(grad.lpNorm<Eigen::Infinity>(), 1e-6 * scale);
+  for (Index i = 0; i < z.size(); ++i) {
+    EXPECT_GE(z[i], p.lb[i] - tol);
+    EXPECT_LE(z[i], p.ub[i] + tol);
+    const double y = r.box_duals[i];
+    if (y > tol * scale) EXPECT_NEAR(z[i], p.ub[i], 1e-7);
+    if (y < -tol * scale) EXPECT_NEAR(z[i], p.lb[i], 1e-7);
+  }
+}
+
+double reference_objective(const RandomQp& p) {
+  namespace pq = proxsuite::proxqp;
+  const Index n = p.H.rows();
+  Index m = 0;
+  for (const auto& b : p.blocks) m += b.lo.size();
+  Matrix C(m, n);
+  Vector lo(m), hi(m);
+  Index off = 0;
+  for (const auto& b : p.blocks) {
+    C.middleRows(off, b.lo.size()) = *b.rows;
+    lo.segment(off, b.lo.size()) = b.lo.cwiseMax(-1e20);
+    hi.segment(off, b.lo.size()) = b.hi.cwiseMin(1e20);
+    off += b.lo.size();
+  }
+  pq::dense::QP<double> qp(n, 0, m, true);
+  qp.settings.eps_abs = 1e-10;
+  qp.settings.eps_rel = 0;
+  qp.settings.max_iter = 100000;
+  qp.init(p.H, p.g, proxsuite::nullopt, proxsuite::nullopt, C, lo, hi, p.lb, p.ub);
+  qp.solve();
+  EXPECT_EQ(qp.results.info.status, pq::QPSolverOutput::PROXQP_SOLVED);
+  const Vector& z = qp.results.x;
+  return 0.5 * z.dot(p.H * z) + p.g.dot(z);
+}
+
+class QpKkt : public ::testing::TestWithParam<int> {};
+
+TEST_P(QpKkt, SolutionSatisfiesKktAndMatchesDirectProxQp) {
+  const int seed = GetParam();
+  // Loose rows (rarely active) for even seeds, tight rows (many active, working set grows,
+  // the fixed set from the box phase becomes infeasible) for odd seeds.
+  const RandomQp p = make_problem(static_cast<std::uint64_t>(seed), 80, 6, 60,
+                                  seed % 2 == 0 ? 5.0 : 0.3);
+  QpSettings s;
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, Vector::Zero(80), s);
+  expect_kkt(p, r, 1e-7);
+  EXPECT_NEAR(r.objective, reference_objective(p), 1e-6 * (1 + std::abs(r.objective)));
+  if (seed % 2 == 1) EXPECT_GT(r.working_set, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt, ::testing::Range(0, 10));
+
+TEST(Qp, NonFiniteInputIsReportedNotThrown) {
+  RandomQp p = make_problem(1, 10, 3, 4, 1.0);
+  p.g[3] = std::numeric_limits<double>::quiet_NaN();
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, Vector::Zero(10), QpSettings{});
+  EXPECT_EQ(r.status, QpStatus::NotFinite);
+  EXPECT_TRUE(r.z.allFinite());
+}
+
+TEST(Qp, SettingsValidationNamesTheRule) {
+  QpSettings s;
+  s.eps_abs = -1;
+  try {
+    s.validate();
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("qp.eps_abs"), std::string::npos);
+  }
+}
+
+}  // namespace

@@ -1,1 +1,146 @@
+// Quadcopter dynamics (spec §1–2): AD Jacobians against finite differences, AD values against
+// double values, hover equilibrium, rotation drift, the do-nothing baseline.
+#include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
+#include "hygipo/quadcopter/benchmark.hpp"
+
+namespace {
+using namespace hygipo;
+using namespace hygipo::quad;
+using State = Eigen::Matrix<double, 18, 1>;
+
+/// A state with a random rotation (via the exponential of a random axis-angle), velocity and
+/// body rate.
+State random_state(Rng& rng, double speed, double rate) {
+  State x = hover_state({rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0, 1)});
+  Eigen::Vector3d axis(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+  const double angle = rng.uniform(0, 0.8);
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) x[3 + 3 * i + j] = R(i, j);
+  for (int i = 0; i < 3; ++i) x[12 + i] = rng.uniform(-speed, speed);
+  for (int i = 0; i < 3; ++i) x[15 + i] = rng.uniform(-rate, rate);
+  return x;
+}
+
+TEST(QuadDynamics, JacobiansMatchCentralDifferences) {
+  const QuadModel model(QuadDynamics{QuadParams{}});
+  Rng rng(7, 0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const State x = random_state(rng, 1.0, 3.0);
+    Vector u(3);
+    for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.5, 1.5);
+    Vector xn(18);
+    Matrix A(18, 18), B(18, 3);
+    model.linearize(x, u, xn, A, B);
+    const double h = 1e-6;
+    Vector xp(18), xm(18);
+    for (int j = 0; j < 18; ++j) {
+      Vector a = x, b = x;
+      a[j] += h;
+      b[j] -= h;
+      model.step(a, u, xp);
+      model.step(b, u, xm);
+      const Vector fd = (xp - xm) / (2 * h);
+      EXPECT_LT((fd - A.col(j)).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
+          << "state column " << j << " trial " << trial;
+    }
+    for (int j = 0; j < 3; ++j) {
+      Vector a = u, b = u;
+      a[j] += h;
+      b[j] -= h;
+      model.step(x, a, xp);
+      model.step(x, b, xm);
+      const Vector fd = (xp - xm) / (2 * h);
+      EXPECT_LT((fd - B.col(j)).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.col(j).lpNorm<Eigen::Infinity>()))
+          << "input column " << j;
+    }
+  }
+}
+
+TEST(QuadDynamics, AutodiffValueEqualsDoubleValue) {
+  const QuadModel model(QuadDynamics{QuadParams{}});
+  Rng rng(3, 0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const State x = random_state(rng, 1.5, 5.0);
+    Vector u(3);
+    for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-3, 3);  // includes the clamp
+    Vector x1(18), x2(18);
+    Matrix A(18, 18), B(18, 3);
+    model.step(x, u, x1);
+    model.linearize(x, u, x2, A, B);
+    EXPECT_LT((x1 - x2).lpNorm<Eigen::Infinity>(), 1e-14);
+  }
+}
+
+TEST(QuadDynamics, CommandClampHasZeroDerivative) {
+  const QuadModel model(QuadDynamics{QuadParams{}});
+  const State x = hover_state({0, 0, 0.5});
+  Vector u(3);
+  u << 2.5, 0.0, -0.3;  // x component beyond the ±2 m/s clamp
+  Vector xn(18);
+  Matrix A(18, 18), B(18, 3);
+  model.linearize(x, u, xn, A, B);
+  EXPECT_EQ(B.col(0).lpNorm<Eigen::Infinity>(), 0.0);
+  EXPECT_GT(B.col(2).lpNorm<Eigen::Infinity>(), 0.0);
+}
+
+TEST(QuadDynamics, HoverIsEquilibriumOfNominalModel) {
+  const QuadModel model(QuadDynamics{QuadParams{}});
+  const State x = hover_state({0.3, -0.2, 0.1});
+  Vector xn(18);
+  model.step(x, Vector::Zero(3), xn);
+  EXPECT_LT((xn - x).lpNorm<Eigen::Infinity>(), 1e-15);
+  // With 20 % more mass the same command sinks (the benchmark's mismatch).
+  QuadParams heavy;
+  heavy.body.mass *= 1.2;
+  const QuadModel real(QuadDynamics{heavy});
+  real.step(x, Vector::Zero(3), xn);
+  EXPECT_LT(xn[14], 0.0);
+  const double expected_vz = -(1 - 1 / 1.2) * 9.81 * 0.005;  // before the velocity loop reacts
+  EXPECT_NEAR(xn[14], expected_vz, 2e-4);
+}
+
+TEST(QuadDynamics, RotationStaysOrthonormalOver400AggressiveSteps) {
+  QuadParams params;
+  params.body.mass *= 1.2;
+  params.body.inertia *= 0.8;
+  const QuadModel model(QuadDynamics{params});
+  Rng rng(11, 0);
+  State x = hover_state({0, 0, 0.1});
+  Vector xn(18), u(3);
+  double worst = 0, max_rate = 0;
+  for (int t = 0; t < 400; ++t) {
+    // Bang-bang commands switching every 20 steps: aggressive attitude motion.
+    if (t % 20 == 0)
+      for (int i = 0; i < 3; ++i) u[i] = rng.uniform() < 0.5 ? -2.0 : 2.0;
+    model.step(x, u, xn);
+    x = xn;
+    Eigen::Matrix3d R;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) R(i, j) = x[3 + 3 * i + j];
+    worst = std::max(worst, (R.transpose() * R - Eigen::Matrix3d::Identity()).lpNorm<Eigen::Infinity>());
+    max_rate = std::max(max_rate, x.segment<3>(15).lpNorm<Eigen::Infinity>());
+  }
+  EXPECT_GT(max_rate, 3.0);  // the motion really was aggressive
+  EXPECT_LT(worst, 1e-4);
+}
+
+TEST(QuadBenchmark, DoingNothingSinksAboutOneMetreFromWaypoints) {
+  const Benchmark b = make_benchmark(BenchmarkConfig{});
+  EXPECT_EQ(b.policy->num_params(), 1859);
+  const Vector theta = Vector::Zero(b.policy->num_params());
+  Rng rng(0, 2);
+  double mean = 0;
+  for (int i = 0; i < 50; ++i) {
+    const Trajectory tr = b.real->rollout(*b.policy, theta, b.task.initial_state,
+                                          b.waypoints->sample(rng), b.task.horizon);
+    mean += b.task.terminal_error(tr) / 50;
+  }
+  EXPECT_GT(mean, 0.8);
+  EXPECT_LT(mean, 1.3);
+}
+
+}  // namespace

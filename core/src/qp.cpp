@@ -2,6 +2,9 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <limits>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
@@ -18,6 +21,7 @@ void QpSettings::validate() const {
   if (pdas_max_iter < 1) throw InputError("qp.pdas_max_iter must be >= 1");
   if (!(pdas_dual_scale > 0)) throw InputError("qp.pdas_dual_scale must be > 0");
   if (!(dual_tol >= 0)) throw InputError("qp.dual_tol must be >= 0");
+  if (!(row_penalty > 0)) throw InputError("qp.row_penalty must be > 0");
 }
 
 std::string to_string(QpStatus s) {
@@ -152,6 +156,8 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
   // fixed variable whose gradient points into the box is freed, violated rows join W. At exit
   // the reduced KKT conditions plus these sign checks are the KKT conditions of the full QP.
   Vector grad(n), y_w;
+  double max_slack = 0;
+  Vector free_box_duals;  // ProxQP's box duals of the free variables in the last reduced solve
   std::vector<Index> free_idx, fixed_idx;
   const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
   for (int round = 0; round < settings.max_working_set_rounds; ++round) {
@@ -163,40 +169,68 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
     const auto nw = static_cast<Index>(working.size());
     if (pdas_ok && nw == 0 && round == 0) {
       y_w.resize(0);
+      free_box_duals = Vector::Zero(nf);  // PDAS free variables are strictly inside
     } else if (nf > 0) {
-      Matrix Hff(nf, nf), Cw(nw, nf);
-      Vector gf(nf), lo(nw), hi(nw), lbf(nf), ubf(nf), zf(nf);
+      // Reduced problem in [z_F, s]: rows of W are softened by slacks s ≥ 0 with the exact
+      // penalty ρ·1ᵀs (lo ≤ C z + s, C z − s ≤ hi), so it is feasible whatever the fixed
+      // variables; ρ exceeds any multiplier the hard problem needs, so s = 0 whenever the
+      // hard problem is feasible with the final fixed set.
+      const Index nv = nf + nw;
+      Matrix Hr = Matrix::Zero(nv, nv), Cr = Matrix::Zero(2 * nw, nv);
+      Vector gr(nv), lr(2 * nw), ur(2 * nw), lbr(nv), ubr(nv), zr(nv);
       for (Index a = 0; a < nf; ++a) {
         const Index i = free_idx[a];
-        for (Index b = 0; b < nf; ++b) Hff(a, b) = H(i, free_idx[b]);
+        for (Index b = 0; b < nf; ++b) Hr(a, b) = H(i, free_idx[b]);
         double r = g[i];
         for (Index j : fixed_idx) r += H(i, j) * z[j];
-        gf[a] = r;
-        lbf[a] = lb[i];
-        ubf[a] = ub[i];
-        zf[a] = z[i];
+        gr[a] = r;
+        lbr[a] = lb[i];
+        ubr[a] = ub[i];
+        zr[a] = z[i];
       }
+      double min_row_norm = std::numeric_limits<double>::infinity();
       for (Index w = 0; w < nw; ++w) {
         const auto& ref = working[w];
         const auto row = blocks[ref.block].rows->row(ref.row);
+        min_row_norm = std::min(min_row_norm, row.norm());
         double fixed_part = 0;
         for (Index j : fixed_idx) fixed_part += row[j] * z[j];
-        for (Index a = 0; a < nf; ++a) Cw(w, a) = row[free_idx[a]];
-        lo[w] = blocks[ref.block].lo[ref.row] - fixed_part;
-        hi[w] = blocks[ref.block].hi[ref.row] - fixed_part;
+        for (Index a = 0; a < nf; ++a) Cr(w, a) = Cr(nw + w, a) = row[free_idx[a]];
+        Cr(w, nf + w) = -1.0;
+        Cr(nw + w, nf + w) = 1.0;
+        // ProxQP wants finite bounds: ±1e20 stands for "none".
+        lr[w] = -1e20;
+        ur[w] = std::min(blocks[ref.block].hi[ref.row] - fixed_part, 1e20);
+        lr[nw + w] = std::max(blocks[ref.block].lo[ref.row] - fixed_part, -1e20);
+        ur[nw + w] = 1e20;
+        const double viol = std::max({0.0, (Cr.row(w).head(nf) * zr.head(nf)).value() - ur[w],
+                                      lr[nw + w] - (Cr.row(w).head(nf) * zr.head(nf)).value()});
+        zr[nf + w] = viol;
+        lbr[nf + w] = 0.0;
+        ubr[nf + w] = 1e20;
       }
-      pq::dense::QP<double> qp(nf, 0, nw, true);
+      const double rho = settings.row_penalty * std::max(1.0, g.lpNorm<Eigen::Infinity>()) /
+                         std::max(min_row_norm, 1e-300);
+      gr.tail(nw).setConstant(rho);
+      pq::dense::QP<double> qp(nv, 0, 2 * nw, true);
       qp.settings.eps_abs = settings.eps_abs;
       qp.settings.eps_rel = settings.eps_rel;
       qp.settings.max_iter = settings.max_iter;
       qp.settings.verbose = false;
+      // The softened problem is feasible by construction; ProxQP's infeasibility test misfires
+      // on its ±1e20 one-sided bounds, so it is made unreachable.
+      qp.settings.eps_primal_inf = 1e-300;
       qp.settings.initial_guess = pq::InitialGuessStatus::WARM_START;
-      qp.init(Hff, gf, proxsuite::nullopt, proxsuite::nullopt, Cw, lo, hi, lbf, ubf);
+      qp.init(Hr, gr, proxsuite::nullopt, proxsuite::nullopt, Cr, lr, ur, lbr, ubr);
       // Primal warm start only: ProxQP 0.8's dual warm start with box constraints replaces the
       // dual vector by one of size n_in and then scales its (missing) box part.
-      qp.solve(zf, proxsuite::nullopt, proxsuite::nullopt);
+      qp.solve(zr, proxsuite::nullopt, proxsuite::nullopt);
       res.iterations += static_cast<int>(qp.results.info.iter);
       const auto status = qp.results.info.status;
+      if (std::getenv("HYGIPO_QP_DEBUG"))
+        std::fprintf(stderr, "qp round %d nf %ld nw %ld status %d iter %ld pri %g dua %g\n", round,
+                     (long)nf, (long)nw, (int)status, (long)qp.results.info.iter,
+                     qp.results.info.pri_res, qp.results.info.dua_res);
       if (!qp.results.x.allFinite()) {
         res.status = QpStatus::NotFinite;
         return res;
@@ -207,8 +241,18 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
                          : QpStatus::Failed;
         return res;
       }
+      if (std::getenv("HYGIPO_QP_DEBUG")) {
+        const Vector& zz = qp.results.z;
+        Vector st = Hr * qp.results.x + gr + Cr.transpose() * zz.head(2 * nw);
+        if (zz.size() == 2 * nw + nv) st += zz.tail(nv);
+        std::fprintf(stderr, "  reduced stationarity %g (z size %ld, 2nw+nv %ld) rho %g\n",
+                     st.lpNorm<Eigen::Infinity>(), (long)zz.size(), (long)(2 * nw + nv), rho);
+      }
       for (Index a = 0; a < nf; ++a) z[free_idx[a]] = qp.results.x[a];
-      y_w = qp.results.z.head(nw);
+      free_box_duals = qp.results.z.size() == 2 * nw + nv ? Vector(qp.results.z.segment(2 * nw, nf))
+                                                           : Vector::Zero(nf);
+      max_slack = nw > 0 ? qp.results.x.tail(nw).maxCoeff() : 0.0;
+      y_w = qp.results.z.head(nw) + qp.results.z.segment(nw, nw);
     } else {
       y_w = Vector::Zero(nw);  // everything fixed: rows of W are satisfied or get freed below
     }
@@ -227,9 +271,9 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
     if (grow_working_set(z, max_violation) > 0) changed = true;
     if (!changed) {
       res.status = QpStatus::Solved;
-      res.box_duals = -grad;
-      for (Index i : free_idx)
-        if (z[i] > lb[i] && z[i] < ub[i]) res.box_duals[i] = 0;
+      res.box_duals = -grad;  // fixed variables: y_box = −∇
+      for (size_t a = 0; a < free_idx.size(); ++a)
+        res.box_duals[free_idx[a]] = free_box_duals.size() ? free_box_duals[static_cast<Index>(a)] : 0.0;
       for (Index w = 0; w < static_cast<Index>(y_w.size()); ++w)
         res.row_duals[working[w].block][working[w].row] = y_w[w];
       break;

@@ -216,6 +216,7 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.integer("qp.pdas_max_iter", qp.pdas_max_iter, 1, 100000);
   r.number("qp.pdas_dual_scale", qp.pdas_dual_scale, 1e-15, 1e15);
   r.number("qp.dual_tol", qp.dual_tol, 0.0, 1.0);
+  r.number("qp.row_penalty", qp.row_penalty, 1e-12, 1e12);
 
   r.integer("learner.replay_batches", c.learner.replay_batches, 0, 1000);
   r.number("learner.replay_decay", c.learner.replay_decay, 1e-9, 1.0);
@@ -287,7 +288,8 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
              {"activation_margin", qp.activation_margin},
              {"pdas_max_iter", qp.pdas_max_iter},
              {"pdas_dual_scale", qp.pdas_dual_scale},
-             {"dual_tol", qp.dual_tol}};
+             {"dual_tol", qp.dual_tol},
+             {"row_penalty", qp.row_penalty}};
   j["learner"] = {{"replay_batches", c.learner.replay_batches},
                   {"replay_decay", c.learner.replay_decay},
                   {"step_regularization", c.learner.step_regularization}};

@@ -3,6 +3,7 @@
 // seed (x, u), evaluate once, split the derivative into A and B).
 #pragma once
 
+#include <Eigen/Core>
 #include <unsupported/Eigen/AutoDiff>
 
 #include "hygipo/interfaces.hpp"

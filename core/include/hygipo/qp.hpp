@@ -30,6 +30,8 @@ struct QpSettings {
   /// A variable fixed at a bound is freed when its gradient points inside by more than
   /// dual_tol · max(1, |g|∞).
   double dual_tol = 1e-10;
+  /// Exact-penalty weight on row violations, ρ = row_penalty · max(1, |g|∞) / min row norm.
+  double row_penalty = 1e3;
   /// Throws InputError naming the violated rule.
   void validate() const;
 };
