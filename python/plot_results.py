@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""Plots of a `hygipo train` run directory.
+
+learning_curves.png  -- Fig. 2 style: learning cost, test cost and test terminal distance
+                        against samples, mean +/- std (population) over trials.
+test_trajectories.png -- Fig. 3 style: the final policy of trial 0 on its first 15 test
+                        waypoints, in 3-D.
+Usage: plot_results.py RUN_DIR
+"""
+import csv
+import glob
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import warnings  # noqa: E402
+
+warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def column(rows, key):
+    out = []
+    for r in rows:
+        v = r.get(key, "")
+        out.append(float(v) if v not in ("", None) else np.nan)
+    return np.array(out)
+
+
+def learning_curves(run_dir, trials):
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    specs = [("learning_cost", "learning cost J (batch, pre-update)", True),
+             ("test_cost", "test cost J (50 waypoints)", True),
+             ("terminal_distance_mean", "test terminal distance [m]", True)]
+    n = min(len(t) for t in trials)
+    samples = column(trials[0][:n], "samples")
+    for ax, (key, label, log) in zip(axes, specs):
+        data = np.array([column(t[:n], key) for t in trials])
+        mean, std = np.nanmean(data, axis=0), np.nanstd(data, axis=0)
+        ok = ~np.isnan(mean)
+        ax.plot(samples[ok], mean[ok], color="C0", label=f"HyGIPO (mean of {len(trials)} trials)")
+        ax.fill_between(samples[ok], (mean - std)[ok], (mean + std)[ok], color="C0", alpha=0.25,
+                        label="± std")
+        if key == "terminal_distance_mean":
+            ax.axhline(0.20, color="C3", ls="--", lw=1, label="paper, 100 samples (0.20 m)")
+        ax.set_xlabel("samples (real rollouts)")
+        ax.set_ylabel(label)
+        if log:
+            ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = os.path.join(run_dir, "learning_curves.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def test_trajectories(run_dir):
+    tdir = os.path.join(run_dir, "trial_0")
+    rows = read_csv(os.path.join(tdir, "test_trajectories.csv"))
+    wps = read_csv(os.path.join(tdir, "test_waypoints.csv"))
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(111, projection="3d")
+    idx = column(rows, "waypoint_index").astype(int)
+    for k in sorted(set(idx)):
+        sel = [r for r, i in zip(rows, idx) if i == k]
+        p = np.array([[float(r["px"]), float(r["py"]), float(r["pz"])] for r in sel])
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=f"C{k % 10}", lw=1)
+        w = wps[k]
+        ax.scatter([float(w["x"])], [float(w["y"])], [float(w["z"])], color=f"C{k % 10}", s=20)
+        ax.scatter([p[0, 0]], [p[0, 1]], [p[0, 2]], color="k", marker="x", s=40)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("trial 0, final policy: 15 test waypoints (dots), start (cross)")
+    fig.tight_layout()
+    out = os.path.join(run_dir, "test_trajectories.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def main():
+    if len(sys.argv) != 2:
+        print(__doc__)
+        return 2
+    run_dir = sys.argv[1]
+    paths = sorted(glob.glob(os.path.join(run_dir, "trial_*", "metrics.csv")),
+                   key=lambda p: int(p.split("trial_")[-1].split(os.sep)[0]))
+    if not paths:
+        print(f"plot_results.py: no trial_*/metrics.csv in {run_dir}", file=sys.stderr)
+        return 2
+    trials = [read_csv(p) for p in paths]
+    print("wrote", learning_curves(run_dir, trials))
+    print("wrote", test_trajectories(run_dir))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
