@@ -17,7 +17,8 @@ struct RandomQp {
   std::vector<RowBlock> blocks;
 };
 
-RandomQp make_problem(std::uint64_t seed, int n, int rank, int rows, double row_bound) {
+RandomQp make_problem(std::uint64_t seed, int n, int rank, int rows, double row_bound,
+                      bool symmetric = false) {
   Rng rng(seed, 0);
   RandomQp p;
   Matrix V(rank, n);
@@ -35,8 +36,10 @@ RandomQp make_problem(std::uint64_t seed, int n, int rank, int rows, double row_
   // Bounds around 0 (z = 0 feasible), some one-sided, some tight.
   RowBlock b1{&p.C1, Vector(rows), Vector(rows)}, b2{&p.C2, Vector(rows / 2), Vector(rows / 2)};
   for (int r = 0; r < rows; ++r) {
-    b1.lo[r] = -row_bound * rng.uniform(0.2, 1.0);
-    b1.hi[r] = r % 5 == 0 ? std::numeric_limits<double>::infinity() : row_bound * rng.uniform(0.2, 1.0);
+    b1.lo[r] = symmetric ? -row_bound : -row_bound * rng.uniform(0.2, 1.0);
+    b1.hi[r] = symmetric ? row_bound
+               : r % 5 == 0 ? std::numeric_limits<double>::infinity()
+                            : row_bound * rng.uniform(0.2, 1.0);
   }
   for (int r = 0; r < rows / 2; ++r) {
     b2.lo[r] = -row_bound;
@@ -103,18 +106,26 @@ class QpKkt : public ::testing::TestWithParam<int> {};
 
 TEST_P(QpKkt, SolutionSatisfiesKktAndMatchesDirectProxQp) {
   const int seed = GetParam();
-  // Loose rows (rarely active) for even seeds, tight rows (many active, working set grows,
-  // the fixed set from the box phase becomes infeasible) for odd seeds.
-  const RandomQp p = make_problem(static_cast<std::uint64_t>(seed), 80, 6, 60,
-                                  seed % 2 == 0 ? 5.0 : 0.3);
+  // Loose rows (rarely active), moderately tight rows (some active) and very tight rows (more
+  // active rows than free variables: the ProxQP phase finishes). Every solution must be exact.
+  const double bounds[3] = {5.0, 1.0, 0.3};
+  const RandomQp p = make_problem(static_cast<std::uint64_t>(seed), 80, 6, 60, bounds[seed % 3],
+                                  seed % 3 == 1);
+  // Generous limits: the solver is exact given enough work (the learning loop caps the work
+  // and lets the trust region react instead).
   QpSettings s;
+  s.max_iter = 10000;
+  s.fallback_rounds = 25;
+  s.max_working_set_rounds = 25;
+  s.pdas_max_iter = 50;
   const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, Vector::Zero(80), s);
   expect_kkt(p, r, 1e-7);
   EXPECT_NEAR(r.objective, reference_objective(p), 1e-6 * (1 + std::abs(r.objective)));
-  if (seed % 2 == 1) EXPECT_GT(r.working_set, 0);
+  if (seed % 3 != 0) EXPECT_GT(r.working_set, 0);
+  if (seed % 3 == 2) EXPECT_TRUE(r.used_fallback);  // more active rows than PDAS can carry
 }
 
-INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt, ::testing::Range(0, 10));
+INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt, ::testing::Range(0, 12));
 
 TEST(Qp, NonFiniteInputIsReportedNotThrown) {
   RandomQp p = make_problem(1, 10, 3, 4, 1.0);

@@ -8,7 +8,6 @@
 #include <cstdlib>
 
 #include "hygipo/blas.hpp"
-#include "hygipo/model_system.hpp"
 
 namespace hygipo {
 
@@ -142,6 +141,7 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
     if (ng > 0) {
       RowBlock blk;
       blk.rows = &L.constraint_theta;
+      blk.stride = ng;
       blk.lo.resize(N * ng);
       blk.hi.resize(N * ng);
       const Vector base_shift = L.constraint_x0 * dx0;
@@ -159,6 +159,7 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
     if (ni > 0) {
       RowBlock blk;
       blk.rows = &L.input_theta;
+      blk.stride = ni;
       blk.lo.resize(N * ni);
       blk.hi.resize(N * ni);
       const Vector base_shift = L.input_x0 * dx0;
@@ -178,20 +179,34 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
 }
 
 double Learner::hybrid_cost(const std::vector<Trajectory>& batch,
-                            const std::vector<Trajectory>& nominal0, const Vector& theta_new,
+                            const std::vector<Matrix>& residuals, const Vector& theta_new,
                             double* max_violation) const {
   const auto B = static_cast<int>(batch.size());
-  ModelRealSystem nominal(model_);
+  const int n = model_->state_dim(), m = model_->input_dim();
+  const std::vector<int> constrained = task_.constrained_states();
   std::vector<double> cost(B), viol(B);
 #pragma omp parallel for num_threads(settings_.threads) schedule(static)
   for (int b = 0; b < B; ++b) {
     const Trajectory& tr = batch[b];
-    Trajectory hyb =
-        nominal.rollout(*policy_, theta_new, task_.initial_state, tr.reference, task_.horizon);
-    hyb.states += tr.states - nominal0[b].states;
+    // Residual-corrected nominal rollout: x̃_{t+1} = f_A(x̃_t, h(x̃_t; θ + θ̂)) + d_t with the
+    // measured one-step model errors d_t. It reproduces the measurement at θ̂ = 0 and x̂0 = 0,
+    // and its first-order change is exactly the lifted prediction.
+    Trajectory hyb;
+    hyb.reference = tr.reference;
+    hyb.states.resize(n, task_.horizon + 1);
+    hyb.inputs.resize(m, task_.horizon);
+    hyb.states.col(0) = task_.initial_state;
+    auto data = policy_->make_data();
+    Vector u(m), x_next(n);
+    for (int t = 0; t < task_.horizon; ++t) {
+      policy_->evaluate(hyb.states.col(t), tr.reference, theta_new, *data, u);
+      hyb.inputs.col(t) = u;
+      model_->step(hyb.states.col(t), u, x_next);
+      hyb.states.col(t + 1) = x_next + residuals[b].col(t);
+    }
     double v = 0;
     if (hyb.states.allFinite()) {
-      for (int i : task_.constrained_states()) {
+      for (int i : constrained) {
         const double lo = task_.state_lower[i], hi = task_.state_upper[i];
         for (Index t = 1; t <= task_.horizon; ++t) {
           const double x = hyb.states(i, t), xm = tr.states(i, t);
@@ -258,15 +273,22 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
     std::fwrite(g.data(), sizeof(double), g.size(), f);
     std::fclose(f);
   }
-  std::vector<Trajectory> nominal0;
+  // One-step model errors along the measured trajectories, d_t = x_{t+1} − f_A(x_t, u_t).
+  std::vector<Matrix> residuals;
   if (trs.model_check) {
     t0 = Clock::now();
-    ModelRealSystem nominal(model_);
-    nominal0.resize(batch.size());
+    residuals.resize(batch.size());
+    const int n = model_->state_dim();
 #pragma omp parallel for num_threads(settings_.threads) schedule(static)
-    for (int b = 0; b < static_cast<int>(batch.size()); ++b)
-      nominal0[b] = nominal.rollout(*policy_, theta, batch[b].states.col(0), batch[b].reference,
-                                    task_.horizon);
+    for (int b = 0; b < static_cast<int>(batch.size()); ++b) {
+      const Trajectory& tr = batch[b];
+      residuals[b].resize(n, task_.horizon);
+      Vector x_next(n);
+      for (int t = 0; t < task_.horizon; ++t) {
+        model_->step(tr.states.col(t), tr.inputs.col(t), x_next);
+        residuals[b].col(t) = tr.states.col(t + 1) - x_next;
+      }
+    }
     rec.check_seconds += seconds_since(t0);
   }
 
@@ -305,7 +327,7 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
     }
     t0 = Clock::now();
     double violation = 0;
-    rec.hybrid_cost = hybrid_cost(batch, nominal0, theta + qr.z, &violation);
+    rec.hybrid_cost = hybrid_cost(batch, residuals, theta + qr.z, &violation);
     rec.check_seconds += seconds_since(t0);
     rec.ratio = (rec.measured_cost - rec.hybrid_cost) / predicted_decrease;
     const bool ratio_ok = rec.ratio >= trs.accept_ratio;

@@ -15,6 +15,7 @@ void QpSettings::validate() const {
   if (!(eps_rel >= 0)) throw InputError("qp.eps_rel must be >= 0");
   if (max_iter < 1) throw InputError("qp.max_iter must be >= 1");
   if (max_working_set_rounds < 1) throw InputError("qp.max_working_set_rounds must be >= 1");
+  if (fallback_rounds < 1) throw InputError("qp.fallback_rounds must be >= 1");
   if (!(row_violation_tol >= 0)) throw InputError("qp.row_violation_tol must be >= 0");
   if (!(activation_margin >= 0 && activation_margin < 1))
     throw InputError("qp.activation_margin must be in [0, 1)");
@@ -42,30 +43,54 @@ struct RowRef {
   Index row;
 };
 
-/// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box-only QP
-/// min ½zᵀHz + gᵀz, lb ≤ z ≤ ub, H positive definite. With μ = −(Hz + g), an index is active
-/// at ub when z + cμ > ub, at lb when z + cμ < lb; the free part solves H_FF z_F = −g_F − H_FA z_A.
-/// Returns whether the active sets settled; `active` holds −1/0/+1 per index.
-bool box_pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub, Vector& z,
-              std::vector<int>& active, int max_iter, double c_scale, int& iterations) {
-  const Index n = H.rows();
+/// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for
+///   min ½zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub,  lo ≤ C z ≤ hi   (H positive definite, C = the rows of W).
+/// With the box multiplier μ = −(Hz + g + Cᵀy) and row multipliers y, index i is active at ub
+/// when z_i + cμ_i > ub_i (at lb when < lb_i), row w at hi when C_w z + c_w y_w > hi_w (at lo when
+/// < lo_w). Each iteration solves the equality-constrained QP on the active sets,
+///   [H_FF  C_RFᵀ] [z_F]   [−g_F − H_FA z_A ]
+///   [C_RF  0    ] [y_R] = [b_R − C_RA z_A  ],
+/// by Cholesky of H_FF and of the Schur complement. A fixed point of the iteration satisfies the
+/// KKT conditions. Returns false when the active sets do not settle or a factorization fails.
+/// Cholesky factor of H_FF for the free set it was computed on (reused while F is unchanged).
+struct FreeFactor {
+  std::vector<Index> free;
+  Eigen::LLT<Matrix> llt;
+  bool valid = false;
+};
+
+bool pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub, const Matrix& C,
+          const Vector& lo, const Vector& hi, Vector& z, Vector& y, Vector& mu,
+          std::vector<int>& active, int max_iter, double c_scale, FreeFactor& factor,
+          int& iterations) {
+  const Index n = H.rows(), nw = C.rows();
   const double c = c_scale / std::max(H.diagonal().mean(), 1e-300);
-  active.assign(n, 0);
-  Vector mu = -(H * z + g);
-  std::vector<Index> free_idx, fixed_idx;
-  Matrix Hff;
-  Vector rhs;
+  Vector c_row(nw);
+  for (Index w = 0; w < nw; ++w) c_row[w] = c * std::max(C.row(w).squaredNorm(), 1e-300);
+  if (y.size() != nw) y = Vector::Zero(nw);
+  mu = -(H * z + g);
+  if (nw > 0) mu.noalias() -= C.transpose() * y;
+  std::vector<int> row_active(nw, 0), next(n), next_row(nw);
+  std::vector<Index> free_idx, fixed_idx, rows_idx;
+  Matrix Hff, Crf, Z, S;
+  Vector r1, r2;
   for (int it = 0; it < max_iter; ++it) {
     iterations = it + 1;
-    std::vector<int> next(n, 0);
     for (Index i = 0; i < n; ++i) {
       const double trial = z[i] + c * mu[i];
       next[i] = trial > ub[i] ? 1 : trial < lb[i] ? -1 : 0;
     }
-    if (it > 0 && next == active) return true;
+    const Vector cz = nw > 0 ? Vector(C * z) : Vector();
+    for (Index w = 0; w < nw; ++w) {
+      const double trial = cz[w] + c_row[w] * y[w];
+      next_row[w] = trial > hi[w] ? 1 : trial < lo[w] ? -1 : 0;
+    }
+    if (it > 0 && next == active && next_row == row_active) return true;
     active = next;
+    row_active = next_row;
     free_idx.clear();
     fixed_idx.clear();
+    rows_idx.clear();
     for (Index i = 0; i < n; ++i) {
       if (active[i] == 0) {
         free_idx.push_back(i);
@@ -74,22 +99,61 @@ bool box_pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& 
         fixed_idx.push_back(i);
       }
     }
+    for (Index w = 0; w < nw; ++w)
+      if (row_active[w] != 0) rows_idx.push_back(w);
     const auto nf = static_cast<Index>(free_idx.size());
+    const auto nr = static_cast<Index>(rows_idx.size());
+    y.setZero();
     if (nf > 0) {
-      Hff.resize(nf, nf);
-      rhs.resize(nf);
+      r1.resize(nf);
       for (Index a = 0; a < nf; ++a) {
-        for (Index b = 0; b < nf; ++b) Hff(a, b) = H(free_idx[a], free_idx[b]);
         double r = -g[free_idx[a]];
         for (Index j : fixed_idx) r -= H(free_idx[a], j) * z[j];
-        rhs[a] = r;
+        r1[a] = r;
       }
-      Eigen::LLT<Matrix> llt(Hff);
-      if (llt.info() != Eigen::Success) return false;
-      const Vector zf = llt.solve(rhs);
-      for (Index a = 0; a < nf; ++a) z[free_idx[a]] = zf[a];
+      if (!factor.valid || factor.free != free_idx) {
+        Hff.resize(nf, nf);
+        for (Index b = 0; b < nf; ++b)
+          for (Index a = 0; a < nf; ++a) Hff(a, b) = H(free_idx[a], free_idx[b]);
+        factor.llt.compute(Hff);
+        factor.free = free_idx;
+        factor.valid = factor.llt.info() == Eigen::Success;
+        if (!factor.valid) return false;
+      }
+      const Eigen::LLT<Matrix>& llt = factor.llt;
+      if (nr > 0) {
+        Crf.resize(nr, nf);
+        r2.resize(nr);
+        for (Index q = 0; q < nr; ++q) {
+          const Index w = rows_idx[q];
+          double fixed_part = 0;
+          for (Index j : fixed_idx) fixed_part += C(w, j) * z[j];
+          for (Index a = 0; a < nf; ++a) Crf(q, a) = C(w, free_idx[a]);
+          r2[q] = (row_active[w] > 0 ? hi[w] : lo[w]) - fixed_part;
+        }
+        Z = llt.solve(Crf.transpose());  // H_FF⁻¹ C_RFᵀ
+        S = Crf * Z;
+        // Active rows of neighbouring time steps are nearly parallel, so S is often numerically
+        // semi-definite: a relative ridge keeps the factorization defined (the fixed-point
+        // test and the final row check still decide exactness).
+        S.diagonal().array() += 1e-10 * std::max(S.diagonal().maxCoeff(), 1e-300);
+        Eigen::LDLT<Matrix> schur(S);
+        if (schur.info() != Eigen::Success) return false;
+        const Vector zf0 = llt.solve(r1);
+        const Vector yr = schur.solve(Crf * zf0 - r2);
+        const Vector zf = zf0 - Z * yr;
+        for (Index a = 0; a < nf; ++a) z[free_idx[a]] = zf[a];
+        for (Index q = 0; q < nr; ++q) y[rows_idx[q]] = yr[q];
+      } else {
+        const Vector zf = llt.solve(r1);
+        for (Index a = 0; a < nf; ++a) z[free_idx[a]] = zf[a];
+      }
+    } else if (nr > 0) {
+      return false;  // rows active with every variable fixed: leave it to the safe phase
     }
+    if (!z.allFinite()) return false;
     mu.noalias() = -(H * z + g);
+    if (nw > 0) mu.noalias() -= C.transpose() * y;
     for (Index i : free_idx) mu[i] = 0;
   }
   return false;
@@ -115,43 +179,107 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
   std::vector<std::vector<char>> in_w(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
   // Adds every row violated (or within the activation margin) at z; returns how many.
+  // Adds rows violated at z (beyond the tolerance, or within the activation margin). Rows of a
+  // block with a `stride` form sequences r, r + stride, … (one component over time): of each
+  // run of consecutive violated rows only the most violated joins W, since neighbours are
+  // nearly parallel and one of them usually pulls the others in. Returns how many were added.
   auto grow_working_set = [&](const Vector& zc, double& max_violation) {
     int added = 0;
     max_violation = 0;
     for (size_t b = 0; b < blocks.size(); ++b) {
       const auto& blk = blocks[b];
-      if (blk.lo.size() == 0) continue;
+      const Index m = blk.lo.size();
+      if (m == 0) continue;
       const Vector cz = (*blk.rows) * zc;
-      for (Index r = 0; r < cz.size(); ++r) {
-        const double viol = std::max(cz[r] - blk.hi[r], blk.lo[r] - cz[r]);
-        max_violation = std::max(max_violation, viol);
+      Vector viol(m);
+      std::vector<char> want(m, 0);
+      for (Index r = 0; r < m; ++r) {
+        viol[r] = std::max(cz[r] - blk.hi[r], blk.lo[r] - cz[r]);
+        max_violation = std::max(max_violation, viol[r]);
         const double range = blk.hi[r] - blk.lo[r];
         const double margin = std::isfinite(range) ? settings.activation_margin * range : 0.0;
-        if (!in_w[b][r] && viol > settings.row_violation_tol - margin) {
-          in_w[b][r] = 1;
-          working.push_back({static_cast<int>(b), r});
-          ++added;
+        want[r] = !in_w[b][r] && viol[r] > settings.row_violation_tol - margin;
+      }
+      const Index stride = blk.stride > 0 ? blk.stride : m;
+      for (Index c = 0; c < stride; ++c) {
+        Index best = -1;
+        for (Index r = c; r <= m; r += stride) {
+          const bool on = r < m && want[r];
+          if (on && (best < 0 || viol[r] > viol[best])) best = r;
+          if ((!on || blk.stride <= 0) && best >= 0) {
+            in_w[b][best] = 1;
+            working.push_back({static_cast<int>(b), best});
+            ++added;
+            best = -1;
+          }
+          if (r == m) break;
         }
       }
     }
     return added;
   };
 
-  // Phase 1: the box-only problem by PDAS; it fixes most variables at their bounds.
+  // Phase 1: PDAS on the box and the rows of W, growing W with the rows violated at its
+  // solution. Usually exact and fast: most variables sit at their bounds.
   Vector z = z_warm.cwiseMax(lb).cwiseMin(ub);
   std::vector<int> active;
-  int pdas_iter = 0;
-  const bool pdas_ok = box_pdas(H, g, lb, ub, z, active, settings.pdas_max_iter,
-                               settings.pdas_dual_scale, pdas_iter);
-  res.iterations += pdas_iter;
-  if (!pdas_ok) {
-    // Keep the bounds PDAS reached as the starting fixed set; phase 2 corrects it.
-    z = z.cwiseMax(lb).cwiseMin(ub);
-  }
   double max_violation = 0;
   grow_working_set(z, max_violation);
+  bool pdas_ok = false;
+  {
+    Vector y, mu;
+    FreeFactor factor;
+    for (int round = 0; round < settings.max_working_set_rounds; ++round) {
+      const auto nw = static_cast<Index>(working.size());
+      Matrix C(nw, n);
+      Vector lo(nw), hi(nw);
+      for (Index w = 0; w < nw; ++w) {
+        const auto& ref = working[w];
+        C.row(w) = blocks[ref.block].rows->row(ref.row);
+        lo[w] = blocks[ref.block].lo[ref.row];
+        hi[w] = blocks[ref.block].hi[ref.row];
+      }
+      if (y.size() < nw) y.conservativeResizeLike(Vector::Zero(nw));
+      // PDAS can cycle; a different weight c in the activity test usually breaks the cycle.
+      const Vector z_round = z, y_round = y;
+      const std::vector<int> active_round = active;
+      // Attempts: warm start with the default weight, then a cold start with a larger weight.
+      for (int attempt = 0; attempt < 2; ++attempt) {
+        const double scale = attempt == 0 ? 1.0 : 10.0;
+        z = attempt == 0 ? z_round : Vector::Zero(n).cwiseMax(lb).cwiseMin(ub);
+        y = attempt == 0 ? y_round : Vector::Zero(nw);
+        active = attempt == 0 ? active_round : std::vector<int>();
+        int iters = 0;
+        pdas_ok = pdas(H, g, lb, ub, C, lo, hi, z, y, mu, active, settings.pdas_max_iter,
+                       settings.pdas_dual_scale * scale, factor, iters);
+        res.iterations += iters;
+        if (pdas_ok) break;
+      }
+      int iters = 0;
+      res.rounds = round + 1;
+      if (std::getenv("HYGIPO_QP_DEBUG"))
+        std::fprintf(stderr, "pdas round %d nw %ld ok %d iters %d free %ld\n", round, (long)nw,
+                     (int)pdas_ok, iters, (long)std::count(active.begin(), active.end(), 0));
+      if (!pdas_ok) break;
+      if (grow_working_set(z, max_violation) == 0) {
+        res.status = QpStatus::Solved;
+        res.z = z;
+        res.box_duals = mu;
+        for (Index w = 0; w < nw; ++w) res.row_duals[working[w].block][working[w].row] = y[w];
+        res.working_set = static_cast<int>(nw);
+        res.max_row_violation = max_violation;
+        res.objective = 0.5 * z.dot(H * z) + g.dot(z);
+        return res;
+      }
+    }
+  }
+  // PDAS did not settle (or W kept growing): keep its bounds as the starting fixed set.
+  res.used_fallback = true;
+  z = z.cwiseMax(lb).cwiseMin(ub);
+  pdas_ok = false;
+  grow_working_set(z, max_violation);
 
-  // Phase 2: an active-set loop over the fixed variables A (at a bound) and the rows W. The QP
+  // Phase 2 (safe): an active-set loop over the fixed variables A (at a bound) and the rows W. The QP
   // restricted to the free variables F, with their box and the rows of W, goes to ProxQP; a
   // fixed variable whose gradient points into the box is freed, violated rows join W. At exit
   // the reduced KKT conditions plus these sign checks are the KKT conditions of the full QP.
@@ -160,7 +288,7 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
   Vector free_box_duals;  // ProxQP's box duals of the free variables in the last reduced solve
   std::vector<Index> free_idx, fixed_idx;
   const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
-  for (int round = 0; round < settings.max_working_set_rounds; ++round) {
+  for (int round = 0; round < settings.fallback_rounds; ++round) {
     res.rounds = round + 1;
     free_idx.clear();
     fixed_idx.clear();

@@ -211,6 +211,7 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.number("qp.eps_rel", qp.eps_rel, 0.0, 1.0);
   r.integer("qp.max_iter", qp.max_iter, 1, 100000000);
   r.integer("qp.max_working_set_rounds", qp.max_working_set_rounds, 1, 100000);
+  r.integer("qp.fallback_rounds", qp.fallback_rounds, 1, 100000);
   r.number("qp.row_violation_tol", qp.row_violation_tol, 0.0, 1.0);
   r.number("qp.activation_margin", qp.activation_margin, 0.0, 0.999);
   r.integer("qp.pdas_max_iter", qp.pdas_max_iter, 1, 100000);
@@ -284,6 +285,7 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
              {"eps_rel", qp.eps_rel},
              {"max_iter", qp.max_iter},
              {"max_working_set_rounds", qp.max_working_set_rounds},
+             {"fallback_rounds", qp.fallback_rounds},
              {"row_violation_tol", qp.row_violation_tol},
              {"activation_margin", qp.activation_margin},
              {"pdas_max_iter", qp.pdas_max_iter},

@@ -5,10 +5,12 @@
 //
 // Trust-region rule (docs/algorithm.md). The quadratic model q(θ̂) is built from measured data
 // and f_A's gradients. Its step is checked before any real rollout against the hybrid
-// prediction  X_hyb = X_meas + f_A-rollout(θ + θ̂, x0) − f_A-rollout(θ, x0_meas):  the measured
-// trajectory shifted by the nominal model's *nonlinear* response to the step. The ratio
-//   ρ = (q(0) − J(X_hyb)) / (q(0) − q(θ̂))
-// compares the decrease the nominal nonlinearity confirms with the decrease the linearization
+// rollout  x̃_{t+1} = f_A(x̃_t, h(x̃_t; θ + θ̂)) + d_t,  d_t = x_{t+1} − f_A(x_t, u_t)  (the
+// nominal model corrected by the measured one-step errors): it reproduces the measurement at
+// θ̂ = 0 and its first-order response is exactly the lifted prediction, so what it adds is the
+// nominal model's *nonlinearity* along the measured trajectory. The ratio
+//   ρ = (q(0) − J(X̃)) / (q(0) − q(θ̂))
+// compares the decrease the nonlinear hybrid confirms with the decrease the linearization
 // promised. ρ < accept_ratio, or a hybrid trajectory violating the state bounds, tightens δ and
 // re-optimizes (the paper's rule); ρ > grow_ratio with the step on the boundary widens δ. After
 // real rollouts of the new θ, a realized check (the next batch's cost against the model's
@@ -51,7 +53,7 @@ struct LearnerSettings {
   int replay_batches = 0;
   double replay_decay = 0.5;
   /// ε of the damping term ½·ε·mean(diag H)·|θ̂|² (relative to the model's curvature, > 0).
-  double step_regularization = 1e-2;
+  double step_regularization = 1.0;
   int threads = 1;
   void validate() const;
 };
@@ -106,7 +108,7 @@ class Learner {
   struct BatchModel;
   void build_batch_model(const std::vector<Trajectory>& batch, const Vector& theta,
                          BatchModel& model, UpdateRecord* rec);
-  double hybrid_cost(const std::vector<Trajectory>& batch, const std::vector<Trajectory>& nominal0,
+  double hybrid_cost(const std::vector<Trajectory>& batch, const std::vector<Matrix>& residuals,
                      const Vector& theta_new, double* max_violation) const;
 
   std::shared_ptr<const NominalModel> model_;

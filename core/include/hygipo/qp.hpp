@@ -18,12 +18,15 @@ namespace hygipo {
 struct QpSettings {
   double eps_abs = 1e-9;           ///< ProxQP absolute tolerance (primal and dual residuals)
   double eps_rel = 0.0;            ///< ProxQP relative tolerance
-  int max_iter = 10000;            ///< ProxQP iterations per working-set round
-  int max_working_set_rounds = 25; ///< rounds of "solve, add violated rows"
+  int max_iter = 100;              ///< ProxQP iterations per round of the fallback phase
+  /// Rounds of the fallback phase. Its cost is bounded on purpose: an unsolved QP makes the
+  /// trust region shrink and re-optimize, where PDAS usually settles.
+  int fallback_rounds = 3;
+  int max_working_set_rounds = 12; ///< rounds of "solve, add violated rows"
   double row_violation_tol = 1e-7; ///< a row is violated when outside [lo − tol, hi + tol]
   /// Rows within this fraction of their slack range from a bound join W preemptively.
   double activation_margin = 0.0;
-  int pdas_max_iter = 50;          ///< PDAS iterations for the box-only phase
+  int pdas_max_iter = 15;          ///< PDAS iterations per attempt (it settles in 2–8 when it does)
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound; small
   /// values avoid the cycling seen on the ill-conditioned update QPs.
   double pdas_dual_scale = 1e-3;
@@ -40,6 +43,9 @@ struct QpSettings {
 struct RowBlock {
   const Matrix* rows = nullptr;
   Vector lo, hi;
+  /// > 0: rows r, r + stride, r + 2·stride, … are one quantity over consecutive time steps (the
+  /// working set then adds one row per run of violations); 0: rows are unrelated.
+  Index stride = 0;
 };
 
 enum class QpStatus { Solved, MaxIterations, WorkingSetLimit, NotFinite, Failed };
@@ -49,9 +55,10 @@ struct QpResult {
   Vector z;
   QpStatus status = QpStatus::Failed;
   double objective = 0;      ///< ½ zᵀHz + gᵀz
-  int iterations = 0;        ///< ProxQP iterations summed over rounds
+  int iterations = 0;        ///< PDAS and ProxQP iterations summed over rounds
   int rounds = 0;            ///< working-set rounds
   int working_set = 0;       ///< |W| at the end
+  bool used_fallback = false; ///< PDAS did not settle; the ProxQP phase finished the solve
   double max_row_violation = 0;
   double max_box_violation = 0;
   /// Duals at the solution: row duals per block (0 outside W) and box duals, in the Lagrangian
