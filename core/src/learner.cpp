@@ -4,8 +4,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
 
 #include "hygipo/blas.hpp"
 
@@ -265,14 +263,6 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
   H.diagonal().array() += settings_.step_regularization * H.diagonal().mean();
   rec.qp_build_seconds += seconds_since(t0);
 
-  if (const char* dump = std::getenv("HYGIPO_DUMP_QP")) {
-    FILE* f = std::fopen(dump, "wb");
-    const int kk = static_cast<int>(H.rows());
-    std::fwrite(&kk, sizeof(int), 1, f);
-    std::fwrite(H.data(), sizeof(double), H.size(), f);
-    std::fwrite(g.data(), sizeof(double), g.size(), f);
-    std::fclose(f);
-  }
   // One-step model errors along the measured trajectories, d_t = x_{t+1} − f_A(x_t, u_t).
   std::vector<Matrix> residuals;
   if (trs.model_check) {
