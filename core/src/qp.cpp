@@ -229,6 +229,8 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
   {
     Vector y, mu;
     FreeFactor factor;
+    // Total PDAS iterations per solve: when it cycles, every iteration refactors H_FF.
+    int pdas_budget = 4 * settings.pdas_max_iter;
     for (int round = 0; round < settings.max_working_set_rounds; ++round) {
       const auto nw = static_cast<Index>(working.size());
       Matrix C(nw, n);
@@ -242,17 +244,20 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
       if (y.size() < nw) y.conservativeResizeLike(Vector::Zero(nw));
       // PDAS can cycle; a different weight c in the activity test usually breaks the cycle.
       const Vector z_round = z, y_round = y;
+      pdas_ok = false;
       const std::vector<int> active_round = active;
       // Attempts: warm start with the default weight, then a cold start with a larger weight.
-      for (int attempt = 0; attempt < 2; ++attempt) {
+      for (int attempt = 0; attempt < 2 && pdas_budget > 0; ++attempt) {
         const double scale = attempt == 0 ? 1.0 : 10.0;
         z = attempt == 0 ? z_round : Vector::Zero(n).cwiseMax(lb).cwiseMin(ub);
         y = attempt == 0 ? y_round : Vector::Zero(nw);
         active = attempt == 0 ? active_round : std::vector<int>();
         int iters = 0;
-        pdas_ok = pdas(H, g, lb, ub, C, lo, hi, z, y, mu, active, settings.pdas_max_iter,
+        pdas_ok = pdas(H, g, lb, ub, C, lo, hi, z, y, mu, active,
+                       std::min(settings.pdas_max_iter, pdas_budget),
                        settings.pdas_dual_scale * scale, factor, iters);
         res.iterations += iters;
+        pdas_budget -= iters;
         if (pdas_ok) break;
       }
       int iters = 0;
