@@ -3,8 +3,6 @@
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
@@ -260,11 +258,7 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
         pdas_budget -= iters;
         if (pdas_ok) break;
       }
-      int iters = 0;
       res.rounds = round + 1;
-      if (std::getenv("HYGIPO_QP_DEBUG"))
-        std::fprintf(stderr, "pdas round %d nw %ld ok %d iters %d free %ld\n", round, (long)nw,
-                     (int)pdas_ok, iters, (long)std::count(active.begin(), active.end(), 0));
       if (!pdas_ok) break;
       if (grow_working_set(z, max_violation) == 0) {
         res.status = QpStatus::Solved;
@@ -360,10 +354,6 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
       qp.solve(zr, proxsuite::nullopt, proxsuite::nullopt);
       res.iterations += static_cast<int>(qp.results.info.iter);
       const auto status = qp.results.info.status;
-      if (std::getenv("HYGIPO_QP_DEBUG"))
-        std::fprintf(stderr, "qp round %d nf %ld nw %ld status %d iter %ld pri %g dua %g\n", round,
-                     (long)nf, (long)nw, (int)status, (long)qp.results.info.iter,
-                     qp.results.info.pri_res, qp.results.info.dua_res);
       if (!qp.results.x.allFinite()) {
         res.status = QpStatus::NotFinite;
         return res;
@@ -373,13 +363,6 @@ QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vect
                          ? QpStatus::MaxIterations
                          : QpStatus::Failed;
         return res;
-      }
-      if (std::getenv("HYGIPO_QP_DEBUG")) {
-        const Vector& zz = qp.results.z;
-        Vector st = Hr * qp.results.x + gr + Cr.transpose() * zz.head(2 * nw);
-        if (zz.size() == 2 * nw + nv) st += zz.tail(nv);
-        std::fprintf(stderr, "  reduced stationarity %g (z size %ld, 2nw+nv %ld) rho %g\n",
-                     st.lpNorm<Eigen::Infinity>(), (long)zz.size(), (long)(2 * nw + nv), rho);
       }
       for (Index a = 0; a < nf; ++a) z[free_idx[a]] = qp.results.x[a];
       free_box_duals = qp.results.z.size() == 2 * nw + nv ? Vector(qp.results.z.segment(2 * nw, nf))
