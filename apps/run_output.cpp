@@ -53,7 +53,8 @@ Matrix to_mat(const json& j) {
 json record_json(const UpdateRecord& r) {
   return {{"qp_status", r.qp_status},
           {"qp_iterations", r.qp_iterations},
-          {"qp_working_set", r.qp_working_set},
+          {"qp_active_rows", r.qp_active_rows},
+          {"qp_active_bounds", r.qp_active_bounds},
           {"reoptimizations", r.reoptimizations},
           {"accepted", r.accepted},
           {"radius_used", num(r.radius_used)},
@@ -75,7 +76,8 @@ UpdateRecord record_from(const json& j) {
   UpdateRecord r;
   r.qp_status = j.at("qp_status");
   r.qp_iterations = j.at("qp_iterations");
-  r.qp_working_set = j.at("qp_working_set");
+  r.qp_active_rows = j.at("qp_active_rows");
+  r.qp_active_bounds = j.at("qp_active_bounds");
   r.reoptimizations = j.at("reoptimizations");
   r.accepted = j.at("accepted");
   r.radius_used = to_num(j.at("radius_used"));
@@ -195,7 +197,7 @@ std::string metrics_csv(const TrialState& s) {
   o << std::setprecision(10);
   o << "update,samples,learning_cost,test_cost,terminal_distance_mean,terminal_distance_std,"
        "test_diverged,batch_diverged,trust_radius_used,trust_radius_next,step_norm_inf,accepted,"
-       "reoptimizations,qp_status,qp_iterations,qp_working_set,measured_cost,predicted_cost,"
+       "reoptimizations,qp_status,qp_iterations,qp_active_rows,qp_active_bounds,measured_cost,predicted_cost,"
        "hybrid_cost,ratio,update_seconds,linearization_seconds,lifted_seconds,qp_build_seconds,"
        "qp_solve_seconds,check_seconds,rollout_seconds,test_seconds,event\n";
   for (const auto& m : s.history) {
@@ -216,7 +218,8 @@ std::string metrics_csv(const TrialState& s) {
       << ',' << f(r.step_norm_inf) << ',' << (has ? (r.accepted ? "1" : "0") : "") << ','
       << (has ? std::to_string(r.reoptimizations) : "") << ',' << (has ? r.qp_status : "") << ','
       << (has ? std::to_string(r.qp_iterations) : "") << ','
-      << (has ? std::to_string(r.qp_working_set) : "") << ',' << f(r.measured_cost) << ','
+      << (has ? std::to_string(r.qp_active_rows) : "") << ','
+      << (has ? std::to_string(r.qp_active_bounds) : "") << ',' << f(r.measured_cost) << ','
       << f(r.predicted_cost) << ',' << f(r.hybrid_cost) << ',' << f(r.ratio) << ','
       << f(r.total_seconds) << ',' << f(r.linearization_seconds) << ',' << f(r.lifted_seconds)
       << ',' << f(r.qp_build_seconds) << ',' << f(r.qp_solve_seconds) << ','

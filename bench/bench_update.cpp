@@ -51,7 +51,8 @@ void BM_FullUpdate(benchmark::State& state) {
     solve += rec.qp_solve_seconds;
     check += rec.check_seconds;
     state.counters["qp_iter"] = rec.qp_iterations;
-    state.counters["working_set"] = rec.qp_working_set;
+    state.counters["active_rows"] = rec.qp_active_rows;
+    state.counters["active_bounds"] = rec.qp_active_bounds;
     state.counters["reopt"] = rec.reoptimizations;
     state.counters["ratio"] = rec.ratio;
     benchmark::DoNotOptimize(theta.data());

@@ -89,8 +89,8 @@ TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
   s.trial.updates = 10;
   s.trial.test_references = 4;
   s.trial.max_consecutive_failures = 3;
-  s.learner.qp.pdas_max_iter = 1;  // box phase cannot settle …
-  s.learner.qp.max_iter = 1;       // … and ProxQP gets one iteration: never solved
+  s.learner.qp.max_block_rounds = 0;  // no block phase …
+  s.learner.qp.max_iterations = 1;    // … and one dual active-set iteration: never solved
   s.learner.trust_region.max_reoptimizations = 1;
   auto real = std::make_shared<ModelRealSystem>(s.real_model);
   TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);

@@ -1,6 +1,6 @@
 // The update QP solver: KKT conditions of its solutions on random problems shaped like the
-// update (low-rank curvature, most of the box active, mostly inactive rows), and agreement
-// with ProxQP run directly on the full problem.
+// update (low-rank curvature, much of the box active, mostly inactive rows), through both of
+// its phases, and agreement with ProxQP (an independent solver) run on the full problem.
 #include <gtest/gtest.h>
 
 #include <proxsuite/proxqp/dense/dense.hpp>
@@ -102,47 +102,81 @@ double reference_objective(const RandomQp& p) {
   return 0.5 * z.dot(p.H * z) + p.g.dot(z);
 }
 
-class QpKkt : public ::testing::TestWithParam<int> {};
+/// Which phase finishes the solve: the default (block phase when much of the box is active),
+/// or the exact dual active-set phase alone.
+enum class Phase { Default, ExactOnly };
+
+class QpKkt : public ::testing::TestWithParam<std::tuple<int, Phase>> {};
 
 TEST_P(QpKkt, SolutionSatisfiesKktAndMatchesDirectProxQp) {
-  const int seed = GetParam();
+  const auto [seed, phase] = GetParam();
   // Loose rows (rarely active), moderately tight rows (some active) and very tight rows (more
-  // active rows than free variables: the ProxQP phase finishes). Every solution must be exact.
+  // active rows than free variables). Every solution must be exact.
   const double bounds[3] = {5.0, 1.0, 0.3};
   const RandomQp p = make_problem(static_cast<std::uint64_t>(seed), 80, 6, 60, bounds[seed % 3],
                                   seed % 3 == 1);
-  // Generous limits: the solver is exact given enough work (the learning loop caps the work
-  // and lets the trust region react instead).
   QpSettings s;
-  s.max_iter = 10000;
-  s.fallback_rounds = 25;
-  s.max_working_set_rounds = 25;
-  s.pdas_max_iter = 50;
-  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, Vector::Zero(80), s);
+  if (phase == Phase::ExactOnly) s.max_block_rounds = 0;
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, s);
   expect_kkt(p, r, 1e-7);
   EXPECT_NEAR(r.objective, reference_objective(p), 1e-6 * (1 + std::abs(r.objective)));
-  if (seed % 3 != 0) EXPECT_GT(r.working_set, 0);
-  if (seed % 3 == 2) EXPECT_TRUE(r.used_fallback);  // more active rows than PDAS can carry
+  if (seed % 3 != 0) EXPECT_GT(r.active_rows, 0);
+  EXPECT_GT(r.active_bounds, 0);  // the trust region binds on these problems
+  EXPECT_EQ(r.used_box_pass, phase == Phase::Default);
 }
 
-INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt, ::testing::Range(0, 12));
+INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt,
+                         ::testing::Combine(::testing::Range(0, 12),
+                                            ::testing::Values(Phase::Default, Phase::ExactOnly)),
+                         [](const auto& info) {
+                           return "seed" + std::to_string(std::get<0>(info.param)) +
+                                  (std::get<1>(info.param) == Phase::Default ? "_default"
+                                                                             : "_exact_only");
+                         });
+
+TEST(Qp, OneFactorServesSeveralRadii) {
+  // The learner re-solves with a smaller box after a failed check; each solve must be exact.
+  const RandomQp p = make_problem(5, 60, 5, 40, 1.0);
+  QpSolver solver(p.H, p.g);
+  for (double radius : {0.2, 0.1, 0.05, 0.0125}) {
+    RandomQp q = p;
+    q.lb.setConstant(-radius);
+    q.ub.setConstant(radius);
+    q.blocks = p.blocks;
+    for (auto& b : q.blocks) b.rows = b.rows == &p.C1 ? &q.C1 : &q.C2;
+    const QpResult r = solver.solve(q.lb, q.ub, q.blocks, QpSettings{});
+    expect_kkt(q, r, 1e-7);
+    EXPECT_NEAR(r.objective, reference_objective(q), 1e-6 * (1 + std::abs(r.objective)));
+  }
+}
+
+TEST(Qp, IterationLimitIsReportedWithABoxFeasiblePoint) {
+  const RandomQp p = make_problem(2, 80, 6, 60, 0.3);
+  QpSettings s;
+  s.max_block_rounds = 0;
+  s.max_iterations = 3;
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, s);
+  EXPECT_EQ(r.status, QpStatus::MaxIterations);
+  EXPECT_TRUE(r.z.allFinite());
+  EXPECT_LE(r.z.lpNorm<Eigen::Infinity>(), 0.1 + 1e-12);
+}
 
 TEST(Qp, NonFiniteInputIsReportedNotThrown) {
   RandomQp p = make_problem(1, 10, 3, 4, 1.0);
   p.g[3] = std::numeric_limits<double>::quiet_NaN();
-  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, Vector::Zero(10), QpSettings{});
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});
   EXPECT_EQ(r.status, QpStatus::NotFinite);
   EXPECT_TRUE(r.z.allFinite());
 }
 
 TEST(Qp, SettingsValidationNamesTheRule) {
   QpSettings s;
-  s.eps_abs = -1;
+  s.dependence_tol = 0;
   try {
     s.validate();
     FAIL();
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("qp.eps_abs"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("qp.dependence_tol"), std::string::npos);
   }
 }
 

@@ -16,6 +16,7 @@ double seconds_since(Clock::time_point t0) {
 }
 }  // namespace
 
+
 void TrustRegionSettings::validate() const {
   auto bad = [](const std::string& m) { throw InputError("trust_region." + m); };
   if (!(initial_radius > 0)) bad("initial_radius must be > 0 (e.g. 0.02)");
@@ -284,19 +285,23 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
 
   const int k = policy_->num_params();
   double delta = state_.radius;
-  Vector z_warm = Vector::Zero(k);
   Vector step = Vector::Zero(k);
+  // H is factored once; every radius tried below reuses the factor.
+  t0 = Clock::now();
+  QpSolver solver(H, g);
+  rec.qp_solve_seconds += seconds_since(t0);
   rec.measured_cost = current->c0;
   for (int attempt = 0; attempt <= trs.max_reoptimizations; ++attempt) {
     rec.reoptimizations = attempt;
     rec.radius_used = delta;
     t0 = Clock::now();
     const Vector lb = Vector::Constant(k, -delta), ub = Vector::Constant(k, delta);
-    QpResult qr = solve_qp(H, g, lb, ub, current->blocks, z_warm, settings_.qp);
+    QpResult qr = solver.solve(lb, ub, current->blocks, settings_.qp);
     rec.qp_solve_seconds += seconds_since(t0);
     rec.qp_status = to_string(qr.status);
     rec.qp_iterations += qr.iterations;
-    rec.qp_working_set = qr.working_set;
+    rec.qp_active_rows = qr.active_rows;
+    rec.qp_active_bounds = qr.active_bounds;
     const bool last = attempt == trs.max_reoptimizations || delta * trs.shrink_factor < trs.min_radius;
     if (qr.status != QpStatus::Solved) {
       rec.event += "qp " + rec.qp_status + " at radius " + std::to_string(delta) + "; ";
@@ -332,7 +337,6 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
     rec.event += !ratio_ok ? "ratio " + std::to_string(rec.ratio) + " below accept; "
                            : "hybrid violates constraints; ";
     if (last) break;
-    z_warm = qr.z * trs.shrink_factor;
     delta *= trs.shrink_factor;
   }
   if (!rec.accepted) {

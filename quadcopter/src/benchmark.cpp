@@ -207,17 +207,15 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.number("trust_region.realized_increase_factor", tr.realized_increase_factor, 0.0, big);
 
   auto& qp = c.learner.qp;
-  r.number("qp.eps_abs", qp.eps_abs, 1e-16, 1.0);
-  r.number("qp.eps_rel", qp.eps_rel, 0.0, 1.0);
-  r.integer("qp.max_iter", qp.max_iter, 1, 100000000);
-  r.integer("qp.max_working_set_rounds", qp.max_working_set_rounds, 1, 100000);
-  r.integer("qp.fallback_rounds", qp.fallback_rounds, 1, 100000);
-  r.number("qp.row_violation_tol", qp.row_violation_tol, 0.0, 1.0);
-  r.number("qp.activation_margin", qp.activation_margin, 0.0, 0.999);
+  r.integer("qp.max_iterations", qp.max_iterations, 1, 100000000);
+  r.integer("qp.max_block_rounds", qp.max_block_rounds, 0, 100000);
   r.integer("qp.pdas_max_iter", qp.pdas_max_iter, 1, 100000);
   r.number("qp.pdas_dual_scale", qp.pdas_dual_scale, 1e-15, 1e15);
+  r.number("qp.box_pass_fraction", qp.box_pass_fraction, 0.0, 1.0);
+  r.number("qp.row_violation_tol", qp.row_violation_tol, 0.0, 1.0);
+  r.number("qp.box_violation_tol", qp.box_violation_tol, 0.0, 1.0);
   r.number("qp.dual_tol", qp.dual_tol, 0.0, 1.0);
-  r.number("qp.row_penalty", qp.row_penalty, 1e-12, 1e12);
+  r.number("qp.dependence_tol", qp.dependence_tol, 1e-300, 0.999);
 
   r.integer("learner.replay_batches", c.learner.replay_batches, 0, 1000);
   r.number("learner.replay_decay", c.learner.replay_decay, 1e-9, 1.0);
@@ -281,17 +279,15 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                        {"model_check", tr.model_check},
                        {"constraint_tolerance", num(tr.constraint_tolerance)},
                        {"realized_increase_factor", tr.realized_increase_factor}};
-  j["qp"] = {{"eps_abs", qp.eps_abs},
-             {"eps_rel", qp.eps_rel},
-             {"max_iter", qp.max_iter},
-             {"max_working_set_rounds", qp.max_working_set_rounds},
-             {"fallback_rounds", qp.fallback_rounds},
-             {"row_violation_tol", qp.row_violation_tol},
-             {"activation_margin", qp.activation_margin},
+  j["qp"] = {{"max_iterations", qp.max_iterations},
+             {"max_block_rounds", qp.max_block_rounds},
              {"pdas_max_iter", qp.pdas_max_iter},
              {"pdas_dual_scale", qp.pdas_dual_scale},
+             {"box_pass_fraction", qp.box_pass_fraction},
+             {"row_violation_tol", qp.row_violation_tol},
+             {"box_violation_tol", qp.box_violation_tol},
              {"dual_tol", qp.dual_tol},
-             {"row_penalty", qp.row_penalty}};
+             {"dependence_tol", qp.dependence_tol}};
   j["learner"] = {{"replay_batches", c.learner.replay_batches},
                   {"replay_decay", c.learner.replay_decay},
                   {"step_regularization", c.learner.step_regularization}};

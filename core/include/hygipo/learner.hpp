@@ -61,7 +61,8 @@ struct LearnerSettings {
 struct UpdateRecord {
   std::string qp_status = "none";
   int qp_iterations = 0;
-  int qp_working_set = 0;
+  int qp_active_rows = 0;    ///< state/input rows active at the QP solution
+  int qp_active_bounds = 0;  ///< entries of θ̂ at the trust-region bound
   int reoptimizations = 0;
   bool accepted = false;
   double radius_used = 0;     ///< δ of the accepted (or last tried) step

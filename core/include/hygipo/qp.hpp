@@ -1,13 +1,22 @@
 // The update QP  min ½ zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub (trust region),  lo ≤ C z ≤ hi (state and
-// input rows), H positive definite. Solved exactly in two phases (docs/algorithm.md):
-//  1. the box-only problem by a primal-dual active-set method (PDAS), which fixes most
-//     variables at their bounds — the trust region is active on most of θ̂;
-//  2. an active-set loop: the QP restricted to the free variables, with their box and a working
-//     set W of rows, goes to ProxSuite's dense ProxQP; fixed variables whose gradient points into
-//     the box are freed, rows violated at the new point join W (all rows are checked with one
-//     product per block), until nothing changes — a KKT point of the full problem.
+// input rows), H symmetric positive definite. Solved exactly by a dual active-set method
+// (Goldfarb & Idnani 1983) in its range-space form, specialised to this problem class
+// (docs/algorithm.md, "The QP solver"):
+//  - H is factored once (H = LLᵀ) and the factor is reused for every trust radius tried in an
+//    update: only the box changes between tighten-and-resolve attempts;
+//  - the method starts at the unconstrained minimiser and adds one violated constraint at a
+//    time (dropping constraints whose multipliers would turn negative), so its cost grows with
+//    the number of *active* constraints — a few dozen of the ~10⁴ rows — not with the rows;
+//  - when much of the box is active (early updates), a primal-dual active-set pass on the box
+//    alone first fixes those variables and the dual method runs on the remaining ones; fixed
+//    variables whose multipliers have the wrong sign at the end are freed and the reduced
+//    problem re-solved, so the result is a KKT point of the full problem;
+//  - rows are checked against z with one matrix product per block only when the candidate rows
+//    are all satisfied; of each run of consecutive violated time steps only the peak becomes a
+//    candidate (neighbouring rows are nearly parallel).
 #pragma once
 
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -16,25 +25,26 @@
 namespace hygipo {
 
 struct QpSettings {
-  double eps_abs = 1e-9;           ///< ProxQP absolute tolerance (primal and dual residuals)
-  double eps_rel = 0.0;            ///< ProxQP relative tolerance
-  int max_iter = 100;              ///< ProxQP iterations per round of the fallback phase
-  /// Rounds of the fallback phase. Its cost is bounded on purpose: an unsolved QP makes the
-  /// trust region shrink and re-optimize, where PDAS usually settles.
-  int fallback_rounds = 3;
-  int max_working_set_rounds = 12; ///< rounds of "solve, add violated rows"
-  double row_violation_tol = 1e-7; ///< a row is violated when outside [lo − tol, hi + tol]
-  /// Rows within this fraction of their slack range from a bound join W preemptively.
-  double activation_margin = 0.0;
-  int pdas_max_iter = 15;          ///< PDAS iterations per attempt (it settles in 2–8 when it does)
-  /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound; small
-  /// values avoid the cycling seen on the ill-conditioned update QPs.
+  /// Dual active-set iterations (constraint additions plus drops) per solve; ~1–3 ms each at
+  /// n = 1859. An unsolved QP makes the trust region shrink and re-optimize.
+  int max_iterations = 2000;
+  int pdas_max_iter = 15;          ///< iterations of the box pass (it settles in 2–8 when it does)
+  /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;
-  /// A variable fixed at a bound is freed when its gradient points inside by more than
+  /// Rounds of the block phase (PDAS on the bounds, rows added and dropped in groups) before
+  /// the exact one-at-a-time phase takes over.
+  int max_block_rounds = 20;
+  /// The block phase runs first when more than this fraction of the unconstrained minimiser's
+  /// entries lie outside the box (below it, the dual method adds those bounds one by one).
+  double box_pass_fraction = 0.05;
+  double row_violation_tol = 1e-7; ///< a row is violated when outside [lo − tol, hi + tol]
+  double box_violation_tol = 1e-12; ///< a bound is violated when passed by more than this
+  /// A fixed variable is freed when its gradient points inside by more than
   /// dual_tol · max(1, |g|∞).
   double dual_tol = 1e-10;
-  /// Exact-penalty weight on row violations, ρ = row_penalty · max(1, |g|∞) / min row norm.
-  double row_penalty = 1e3;
+  /// A new constraint counts as linearly dependent on the active ones when the part of
+  /// L⁻¹n orthogonal to them is below this fraction of |L⁻¹n|.
+  double dependence_tol = 1e-10;
   /// Throws InputError naming the violated rule.
   void validate() const;
 };
@@ -43,34 +53,51 @@ struct QpSettings {
 struct RowBlock {
   const Matrix* rows = nullptr;
   Vector lo, hi;
-  /// > 0: rows r, r + stride, r + 2·stride, … are one quantity over consecutive time steps (the
-  /// working set then adds one row per run of violations); 0: rows are unrelated.
+  /// > 0: rows r, r + stride, r + 2·stride, … are one quantity over consecutive time steps (only
+  /// the peak of a run of violations becomes a candidate); 0: rows are unrelated.
   Index stride = 0;
 };
 
-enum class QpStatus { Solved, MaxIterations, WorkingSetLimit, NotFinite, Failed };
+enum class QpStatus { Solved, MaxIterations, Infeasible, NotFinite, Failed };
 std::string to_string(QpStatus s);
 
 struct QpResult {
   Vector z;
   QpStatus status = QpStatus::Failed;
-  double objective = 0;      ///< ½ zᵀHz + gᵀz
-  int iterations = 0;        ///< PDAS and ProxQP iterations summed over rounds
-  int rounds = 0;            ///< working-set rounds
-  int working_set = 0;       ///< |W| at the end
-  bool used_fallback = false; ///< PDAS did not settle; the ProxQP phase finished the solve
+  double objective = 0;       ///< ½ zᵀHz + gᵀz
+  int iterations = 0;         ///< dual active-set iterations plus box-pass iterations
+  int active_rows = 0;        ///< rows in the final active set
+  int active_bounds = 0;      ///< variables at a bound in the final active set
+  int row_checks = 0;         ///< full passes over all rows
+  bool used_box_pass = false;
   double max_row_violation = 0;
   double max_box_violation = 0;
-  /// Duals at the solution: row duals per block (0 outside W) and box duals, in the Lagrangian
-  /// Hz + g + Cᵀ y + y_box = 0 with y ≥ 0 at upper and y ≤ 0 at lower bounds.
+  /// Duals at the solution: row duals per block (0 when inactive) and box duals, in the
+  /// Lagrangian Hz + g + Cᵀ y + y_box = 0 with y ≥ 0 at upper and y ≤ 0 at lower bounds.
   std::vector<Vector> row_duals;
   Vector box_duals;
 };
 
-/// Solves the QP. `z_warm` seeds the first round (clipped into the box). The H and g given are
-/// used as they are (H symmetric positive semi-definite, both finite).
+/// Holds the factorization of H (and the unconstrained minimiser) so that the QP can be solved
+/// for several boxes and row sets at the cost of the active constraints only. H and g are
+/// referenced, not copied: they must outlive the solver.
+class QpSolver {
+ public:
+  QpSolver(const Matrix& H, const Vector& g);
+  ~QpSolver();
+  QpSolver(const QpSolver&) = delete;
+  QpSolver& operator=(const QpSolver&) = delete;
+
+  QpResult solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
+                 const QpSettings& settings);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// One-shot convenience: QpSolver(H, g).solve(lb, ub, blocks, settings).
 QpResult solve_qp(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
-                  const std::vector<RowBlock>& blocks, const Vector& z_warm,
-                  const QpSettings& settings);
+                  const std::vector<RowBlock>& blocks, const QpSettings& settings);
 
 }  // namespace hygipo
