@@ -49,13 +49,11 @@ class SubsetCholesky {
   bool factor(const std::vector<Index>& free) {
     set_free(free);
     const auto nf = size();
-    Matrix S(nf, nf);
     for (Index b = 0; b < nf; ++b)
-      for (Index a = b; a < nf; ++a) S(a, b) = H_(free_[a], free_[b]);
-    Eigen::LLT<Eigen::Ref<Matrix>> llt(S);
-    if (llt.info() != Eigen::Success) return false;
-    L_.topLeftCorner(nf, nf).triangularView<Eigen::Lower>() = S;
-    return true;
+      for (Index a = b; a < nf; ++a) L_(a, b) = H_(free_[a], free_[b]);
+    Eigen::Ref<Matrix> block = L_.topLeftCorner(nf, nf);
+    Eigen::LLT<Eigen::Ref<Matrix>> llt(block);
+    return llt.info() == Eigen::Success;
   }
   /// F = all variables in order, with a factor of H computed elsewhere.
   void assign_full(const Matrix& L_full) {
@@ -151,6 +149,88 @@ struct Constraint {
   int sign;
 };
 
+/// Rows checked at every iteration: the peaks of the runs of violated rows seen at full checks.
+/// A full check evaluates all rows (one matrix product per block); between full checks only
+/// the candidates are evaluated.
+class RowCandidates {
+ public:
+  RowCandidates(const std::vector<RowBlock>& blocks, Index n) : blocks_(blocks), n_(n) {
+    in_cand_.resize(blocks.size());
+    for (size_t b = 0; b < blocks.size(); ++b) in_cand_[b].assign(blocks[b].lo.size(), 0);
+  }
+
+  /// The candidate (not excluded) most violated per unit row norm beyond `best`; updates best.
+  template <class Excluded>
+  bool most_violated(const Vector& z, double tol, const Excluded& excluded, double& best,
+                     Constraint& out) const {
+    if (cand_.empty()) return false;
+    bool found = false;
+    const Vector values = rows_ * z;
+    for (size_t c = 0; c < cand_.size(); ++c) {
+      const auto [b, row] = cand_[c];
+      if (excluded(b, row)) continue;
+      const RowBlock& blk = blocks_[b];
+      const double up = values[static_cast<Index>(c)] - blk.hi[row];
+      const double down = blk.lo[row] - values[static_cast<Index>(c)];
+      if (up > tol && up / norm_[c] > best) best = up / norm_[c], out = {b, row, 1}, found = true;
+      if (down > tol && down / norm_[c] > best)
+        best = down / norm_[c], out = {b, row, -1}, found = true;
+    }
+    return found;
+  }
+
+  /// Evaluates every row at z; the peak of each run of violated (not excluded) rows becomes a
+  /// candidate. True when no such row is violated.
+  template <class Excluded>
+  bool full_check(const Vector& z, double tol, const Excluded& excluded) {
+    bool clean = true;
+    for (size_t b = 0; b < blocks_.size(); ++b) {
+      const RowBlock& blk = blocks_[b];
+      const Index m = blk.lo.size();
+      if (m == 0) continue;
+      const Vector cz = (*blk.rows) * z;
+      Vector viol(m);
+      for (Index r = 0; r < m; ++r) {
+        viol[r] = excluded(static_cast<int>(b), r)
+                      ? 0.0
+                      : std::max(cz[r] - blk.hi[r], blk.lo[r] - cz[r]);
+        if (viol[r] > tol) clean = false;
+      }
+      const Index stride = blk.stride > 0 ? blk.stride : m;
+      for (Index c = 0; c < stride; ++c) {
+        Index best = -1;
+        for (Index r = c;; r += stride) {
+          const bool on = r < m && viol[r] > tol;
+          if (on && (best < 0 || viol[r] > viol[best])) best = r;
+          if ((!on || blk.stride <= 0) && best >= 0) {
+            if (!in_cand_[b][best]) add(static_cast<int>(b), best);
+            best = -1;
+          }
+          if (r >= m) break;
+        }
+      }
+    }
+    return clean;
+  }
+
+ private:
+  void add(int b, Index row) {
+    in_cand_[b][row] = 1;
+    const auto k = static_cast<Index>(cand_.size());
+    rows_.conservativeResize(k + 1, n_);
+    rows_.row(k) = blocks_[b].rows->row(row);
+    cand_.push_back({b, row});
+    norm_.push_back(std::max(rows_.row(k).norm(), 1e-300));
+  }
+
+  const std::vector<RowBlock>& blocks_;
+  Index n_;
+  std::vector<std::vector<char>> in_cand_;
+  std::vector<std::pair<int, Index>> cand_;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows_;
+  std::vector<double> norm_;
+};
+
 /// Brings the factor from its free set to `target` (any order), by updates when few indices
 /// change and by a fresh factorization otherwise.
 bool move_factor(SubsetCholesky& chol, const std::vector<char>& is_free_target,
@@ -173,19 +253,62 @@ bool move_factor(SubsetCholesky& chol, const std::vector<char>& is_free_target,
   return true;
 }
 
+/// Columns L⁻¹e_i of the factor of the full H (H = LLᵀ), computed on demand by one blocked
+/// triangular solve for all missing ones, and kept for the whole solve.
+class UnitSolves {
+ public:
+  explicit UnitSolves(const Matrix& L) : L_(L), slot_(L.rows(), -1) {}
+  void ensure(const std::vector<Index>& idx) {
+    std::vector<Index> missing;
+    for (Index i : idx)
+      if (slot_[i] < 0) missing.push_back(i);
+    if (missing.empty()) return;
+    const Index n = L_.rows(), k = static_cast<Index>(missing.size());
+    Matrix B = Matrix::Zero(n, k);
+    for (Index j = 0; j < k; ++j) B(missing[j], j) = 1.0;
+    L_.triangularView<Eigen::Lower>().solveInPlace(B);
+    if (used_ + k > cols_.cols()) cols_.conservativeResize(n, std::max(2 * cols_.cols(), used_ + k));
+    cols_.middleCols(used_, k) = B;
+    for (Index j = 0; j < k; ++j) slot_[missing[j]] = used_ + j;
+    used_ += k;
+  }
+  auto col(Index i) const { return cols_.col(slot_[i]); }
+  Index missing(const std::vector<Index>& idx) const {
+    Index m = 0;
+    for (Index i : idx) m += slot_[i] < 0;
+    return m;
+  }
+
+ private:
+  const Matrix& L_;
+  std::vector<Index> slot_;
+  Matrix cols_;
+  Index used_ = 0;
+};
+
+/// What the PDAS iterations need besides H and g.
+struct PdasContext {
+  const Matrix& L_full;        ///< H = LLᵀ
+  const Vector& z_unconstrained;  ///< −H⁻¹g
+  SubsetCholesky& chol;        ///< factor of H_FF (null-space solves)
+  UnitSolves& units;           ///< L⁻¹e_i (range-space solves)
+};
+
 /// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box problem with
 /// equality rows,  min ½zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub,  E z = e.
 /// With μ = −(Hz + g + Eᵀy), index i is active at ub when z_i + cμ_i > ub_i (at lb when < lb_i);
-/// each iteration solves the equality-constrained problem on the free set F,
-///   [H_FF  E_Fᵀ] [z_F]   [−g_F − H_FA z_A]
-///   [E_F   0   ] [y  ] = [e − E_A z_A    ],
-/// by the Cholesky factor of H_FF (updated as F changes) and the Schur complement. A fixed
-/// point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb, 0 free).
-/// Returns false when the active set does not settle within max_iter or the rows cannot be
-/// met with the fixed variables (Schur complement numerically singular).
+/// each iteration solves the problem with the active bounds A and the rows as equalities,
+/// N z = b with N = [e_iᵀ (i ∈ A); E], by whichever is cheaper:
+///  - null space: the Cholesky factor of H_FF (updated when F changes little), z_F from
+///    H_FF z_F = −g_F − H_FA z_A and the rows through the Schur complement E_F H_FF⁻¹ E_Fᵀ;
+///  - range space: the factor of the full H, V = L⁻¹Nᵀ, λ = (VᵀV)⁻¹(N z_u − b) and
+///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y.
+/// A fixed point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb,
+/// 0 free). Returns false when the active set does not settle within max_iter or the rows
+/// cannot be met with the fixed variables (Schur complement numerically singular).
 bool pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub, const Matrix& E,
           const Vector& e, Vector& z, Vector& y, std::vector<int>& active, int max_iter,
-          double c_scale, SubsetCholesky& chol, int& iterations) {
+          double c_scale, PdasContext& ctx, int& iterations) {
   const Index n = H.rows(), nw = E.rows();
   const double c = c_scale / std::max(H.diagonal().mean(), 1e-300);
   if (y.size() != nw) y = Vector::Zero(nw);
@@ -195,7 +318,12 @@ bool pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub, 
     if (active[i] == 0) mu[i] = 0;
   std::vector<int> next(n);
   std::vector<char> is_free(n);
-  std::vector<Index> free_sorted;
+  std::vector<Index> free_sorted, fixed_idx;
+  Matrix Ve;  // L⁻¹Eᵀ, computed on first use
+  auto singular = [](const Eigen::LLT<Matrix>& llt) {
+    const Vector d = llt.matrixLLT().diagonal();
+    return llt.info() != Eigen::Success || d.minCoeff() <= 1e-7 * d.maxCoeff();
+  };
   for (int it = 0; it < max_iter; ++it) {
     ++iterations;
     for (Index i = 0; i < n; ++i) {
@@ -205,35 +333,73 @@ bool pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub, 
     if (it > 0 && next == active) return true;
     active = next;
     free_sorted.clear();
+    fixed_idx.clear();
     Vector z_fixed = Vector::Zero(n);
     for (Index i = 0; i < n; ++i) {
       is_free[i] = active[i] == 0;
-      if (active[i] == 0)
+      if (active[i] == 0) {
         free_sorted.push_back(i);
-      else
+      } else {
         z[i] = z_fixed[i] = active[i] > 0 ? ub[i] : lb[i];
+        fixed_idx.push_back(i);
+      }
     }
-    if (free_sorted.empty() && nw > 0) return false;
-    if (!move_factor(chol, is_free, free_sorted)) return false;
-    const Index nf = chol.size();
-    const std::vector<Index>& F = chol.free();
+    const auto nf = static_cast<Index>(free_sorted.size());
+    const auto na = static_cast<Index>(fixed_idx.size());
+    if (nf == 0 && nw > 0) return false;
+    // Flop estimates of the two ways (the factor update counts as a refactorization when
+    // many indices change).
+    const auto m = static_cast<double>(na + nw);
+    const double cost_range = static_cast<double>(n) * m * m / 2 + m * m * m / 3 +
+                              static_cast<double>(ctx.units.missing(fixed_idx)) *
+                                  static_cast<double>(n * n);
+    const double cost_null =
+        static_cast<double>(nf) * static_cast<double>(nf) * static_cast<double>(nf) / 3;
+    if (cost_range < cost_null) {
+      ctx.units.ensure(fixed_idx);
+      if (nw > 0 && Ve.cols() != nw) {
+        Ve = E.transpose();
+        ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(Ve);
+      }
+      Matrix V(n, na + nw);
+      for (Index a = 0; a < na; ++a) V.col(a) = ctx.units.col(fixed_idx[a]);
+      if (nw > 0) V.rightCols(nw) = Ve;
+      Matrix S = Matrix::Zero(na + nw, na + nw);
+      S.selfadjointView<Eigen::Lower>().rankUpdate(V.transpose());
+      Eigen::LLT<Matrix> llt(S);
+      if (singular(llt)) return false;
+      Vector rhs(na + nw);
+      for (Index a = 0; a < na; ++a)
+        rhs[a] = ctx.z_unconstrained[fixed_idx[a]] - z_fixed[fixed_idx[a]];
+      if (nw > 0) rhs.tail(nw) = E * ctx.z_unconstrained - e;
+      const Vector lambda = llt.solve(rhs);
+      Vector shift = V * lambda;
+      ctx.L_full.transpose().triangularView<Eigen::Upper>().solveInPlace(shift);
+      z = ctx.z_unconstrained - shift;
+      for (Index i : fixed_idx) z[i] = z_fixed[i];  // exact bounds (roundoff of the solve)
+      y = lambda.tail(nw);
+      if (!z.allFinite() || !y.allFinite()) return false;
+      mu.setZero();
+      for (Index a = 0; a < na; ++a) mu[fixed_idx[a]] = lambda[a];
+      continue;
+    }
+    if (!move_factor(ctx.chol, is_free, free_sorted)) return false;
+    const std::vector<Index>& F = ctx.chol.free();
     if (nf > 0) {
       const Vector hz_fixed = H * z_fixed;  // H_·A z_A
       Vector zf(nf);
       for (Index a = 0; a < nf; ++a) zf[a] = -g[F[a]] - hz_fixed[F[a]];
-      chol.solve_in_place(zf);
+      ctx.chol.solve_in_place(zf);
       if (nw > 0) {
         // Z = H_FF⁻¹E_Fᵀ, S = E_F Z, y = S⁻¹(E_F H_FF⁻¹ r1 − r2), z_F = H_FF⁻¹r1 − Z y.
         Matrix Z(nf, nw);
         for (Index a = 0; a < nf; ++a) Z.row(a) = E.col(F[a]).transpose();
         const Matrix Ef = Z.transpose();
-        chol.lower().solveInPlace(Z);
+        ctx.chol.lower().solveInPlace(Z);
         const Matrix S = Z.transpose() * Z;
-        chol.upper().solveInPlace(Z);
+        ctx.chol.upper().solveInPlace(Z);
         Eigen::LLT<Matrix> schur(S);
-        if (schur.info() != Eigen::Success) return false;
-        const Vector d = schur.matrixLLT().diagonal();
-        if (d.minCoeff() <= 1e-7 * d.maxCoeff()) return false;
+        if (singular(schur)) return false;
         const Vector r2 = e - E * z_fixed;
         y = schur.solve(Ef * zf - r2);
         zf.noalias() -= Z * y;
@@ -272,13 +438,9 @@ class DualActiveSet {
                 std::vector<int> fixed, SubsetCholesky& chol, Vector& z,
                 const std::vector<Constraint>& rows, const Vector& u)
       : H_(H), g_(g), lb_(lb), ub_(ub), blocks_(blocks), s_(settings), sigma_(std::move(fixed)),
-        chol_(chol), z_(z), n_(H.rows()) {
-    in_cand_.resize(blocks.size());
+        chol_(chol), z_(z), n_(H.rows()), cand_(blocks, H.rows()) {
     row_sign_.resize(blocks.size());
-    for (size_t b = 0; b < blocks.size(); ++b) {
-      in_cand_[b].assign(blocks[b].lo.size(), 0);
-      row_sign_[b].assign(blocks[b].lo.size(), 0);
-    }
+    for (size_t b = 0; b < blocks.size(); ++b) row_sign_[b].assign(blocks[b].lo.size(), 0);
     U_.resize(n_, std::max<Index>(8, 2 * static_cast<Index>(rows.size())));
     for (size_t j = 0; j < rows.size(); ++j) {
       Vector w = normal_on_free(rows[j]);
@@ -383,65 +545,16 @@ class DualActiveSet {
       if (up > s_.box_violation_tol && up > best) best = up, p = {-1, i, 1}, found = true;
       if (down > s_.box_violation_tol && down > best) best = down, p = {-1, i, -1}, found = true;
     }
-    if (!cand_.empty()) {
-      const Vector values = cand_rows_ * z_;
-      for (size_t c = 0; c < cand_.size(); ++c) {
-        const auto [b, row] = cand_[c];
-        if (row_sign_[b][row] != 0) continue;
-        const RowBlock& blk = blocks_[b];
-        const double cz = values[static_cast<Index>(c)];
-        const double up = cz - blk.hi[row], down = blk.lo[row] - cz;
-        const double scale = cand_norm_[c];
-        if (up > s_.row_violation_tol && up / scale > best)
-          best = up / scale, p = {b, row, 1}, found = true;
-        if (down > s_.row_violation_tol && down / scale > best)
-          best = down / scale, p = {b, row, -1}, found = true;
-      }
-    }
+    const auto in_w = [this](int b, Index r) { return row_sign_[b][r] != 0; };
+    if (cand_.most_violated(z_, s_.row_violation_tol, in_w, best, p)) found = true;
     return found;
   }
 
-  /// Evaluates every row at z; the peak of each run of violated time steps becomes a candidate.
-  /// True when no row is violated.
   bool full_row_check(int& row_checks) {
     ++row_checks;
-    bool clean = true;
-    for (size_t b = 0; b < blocks_.size(); ++b) {
-      const RowBlock& blk = blocks_[b];
-      const Index m = blk.lo.size();
-      if (m == 0) continue;
-      const Vector cz = (*blk.rows) * z_;
-      Vector viol(m);
-      for (Index r = 0; r < m; ++r) {
-        viol[r] = row_sign_[b][r] != 0 ? 0.0 : std::max(cz[r] - blk.hi[r], blk.lo[r] - cz[r]);
-        if (viol[r] > s_.row_violation_tol) clean = false;
-      }
-      const Index stride = blk.stride > 0 ? blk.stride : m;
-      for (Index c = 0; c < stride; ++c) {
-        Index best = -1;
-        for (Index r = c;; r += stride) {
-          const bool on = r < m && viol[r] > s_.row_violation_tol;
-          if (on && (best < 0 || viol[r] > viol[best])) best = r;
-          if ((!on || blk.stride <= 0) && best >= 0) {
-            if (!in_cand_[b][best]) add_candidate(static_cast<int>(b), best);
-            best = -1;
-          }
-          if (r >= m) break;
-        }
-      }
-    }
-    return clean;
+    const auto in_w = [this](int b, Index r) { return row_sign_[b][r] != 0; };
+    return cand_.full_check(z_, s_.row_violation_tol, in_w);
   }
-
-  void add_candidate(int b, Index row) {
-    in_cand_[b][row] = 1;
-    const auto k = static_cast<Index>(cand_.size());
-    cand_rows_.conservativeResize(k + 1, n_);
-    cand_rows_.row(k) = blocks_[b].rows->row(row);
-    cand_.push_back({b, row});
-    cand_norm_.push_back(std::max(cand_rows_.row(k).norm(), 1e-300));
-  }
-
 
   /// Frees fixed variable i (appended to F), extending U and the transformed normal w of p.
   bool free_variable(Index i, Vector& w, const Constraint& p) {
@@ -473,13 +586,25 @@ class DualActiveSet {
     rows_.erase(rows_.begin() + j);
   }
 
+  /// ∂_iℒ = (Hz + g)_i + Σ_W u_w n_w,i for a fixed variable i (p not yet active).
+  double lagrangian_gradient(Index i) const {
+    double grad = H_.col(i).dot(z_) + g_[i];
+    for (Index j = 0; j < q_(); ++j) grad += u_[j] * normal_entry(rows_[j], i);
+    return grad;
+  }
+
   /// Adds violated constraint p, releasing constraints on the way. Solved = p joined.
   QpStatus add(const Constraint& p, int& iterations) {
     Vector w = normal_on_free(p);
     chol_.lower().solveInPlace(w);
     double u_p = 0;
+    // Implicit multipliers of A, u_i = −σ_i ∂_iℒ, ∂ℒ = Hz + g + Σ_W u_w n_w + u_p n_p, advanced
+    // along the step with their rates d∂ℒ/dt = H dz + Σ_W du_w n_w + n_p.
     std::vector<Index> fixed_idx;
-    Matrix zd(n_, 2);
+    for (Index i = 0; i < n_; ++i)
+      if (sigma_[i] != 0) fixed_idx.push_back(i);
+    Vector grad(n_), rate(n_), dz_full(n_);
+    for (Index i : fixed_idx) grad[i] = lagrangian_gradient(i);
     while (true) {
       if (--iterations < 0) return QpStatus::MaxIterations;
       const Index nf = nf_(), q = q_();
@@ -510,25 +635,14 @@ class DualActiveSet {
           const double t = u_[j] / -du[j];
           if (t < t_dual) t_dual = t, drop = j, drop_kind = 1;
         }
-      // Implicit multipliers of A and their rates: u_i = −σ_i ∂_iℒ with
-      // ∂ℒ = Hz + g + Σ_W u_w n_w + u_p n_p and d∂ℒ/dt = H dz + Σ_W du_w n_w + n_p.
-      fixed_idx.clear();
-      for (Index i = 0; i < n_; ++i)
-        if (sigma_[i] != 0) fixed_idx.push_back(i);
       if (!fixed_idx.empty()) {
-        zd.col(0) = z_;
-        zd.col(1).setZero();
-        for (Index a = 0; a < nf; ++a) zd(F[a], 1) = dz_free[a];
-        const Matrix hzd = H_ * zd;  // one pass over H for H z and H dz
+        dz_full.setZero();
+        for (Index a = 0; a < nf; ++a) dz_full[F[a]] = dz_free[a];
         for (Index i : fixed_idx) {
-          double grad = hzd(i, 0) + g_[i] + u_p * normal_entry(p, i);
-          double rate = hzd(i, 1) + normal_entry(p, i);
-          for (Index j = 0; j < q; ++j) {
-            const double nij = normal_entry(rows_[j], i);
-            grad += u_[j] * nij;
-            rate += du[j] * nij;
-          }
-          const double u_i = std::max(-sigma_[i] * grad, 0.0), r_i = -sigma_[i] * rate;
+          double r = H_.col(i).dot(dz_full) + normal_entry(p, i);
+          for (Index j = 0; j < q; ++j) r += du[j] * normal_entry(rows_[j], i);
+          rate[i] = r;
+          const double u_i = std::max(-sigma_[i] * grad[i], 0.0), r_i = -sigma_[i] * r;
           if (r_i < 0) {
             const double t = u_i / -r_i;
             if (t < t_dual) t_dual = t, drop = i, drop_kind = 2;
@@ -543,6 +657,7 @@ class DualActiveSet {
         for (Index a = 0; a < nf; ++a) z_[F[a]] += t * dz_free[a];
       if (q > 0) u_.head(q) += t * du;
       u_p += t;
+      for (Index i : fixed_idx) grad[i] += t * rate[i];
       if (!std::isfinite(u_p) || !z_.allFinite()) return QpStatus::NotFinite;
       if (!dependent && t_primal <= t_dual) {
         if (p.block < 0) {
@@ -559,8 +674,9 @@ class DualActiveSet {
       }
       if (drop_kind == 1) {
         remove_row(drop);
-      } else if (!free_variable(drop, w, p)) {
-        return QpStatus::Failed;
+      } else {
+        if (!free_variable(drop, w, p)) return QpStatus::Failed;
+        fixed_idx.erase(std::find(fixed_idx.begin(), fixed_idx.end(), drop));
       }
     }
   }
@@ -578,10 +694,8 @@ class DualActiveSet {
   Matrix U_;                      // top-left |F|×|W|: L⁻¹N
   std::vector<Constraint> rows_;  // W
   Vector u_;                      // multipliers of W
-  std::vector<std::vector<char>> in_cand_, row_sign_;
-  std::vector<std::pair<int, Index>> cand_;
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> cand_rows_;
-  std::vector<double> cand_norm_;
+  std::vector<std::vector<char>> row_sign_;  // sign of each row in W, 0 outside
+  RowCandidates cand_;
 };
 
 /// Fills the objective and the residual violations of a finished solve.
@@ -597,30 +711,6 @@ void finish(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub
     res.max_row_violation = std::max(
         res.max_row_violation, std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
   }
-}
-
-/// The most violated row at z (per unit row norm) not yet in W; false if none.
-bool most_violated_row(const std::vector<RowBlock>& blocks,
-                       const std::vector<std::vector<char>>& in_w, const Vector& z,
-                       double tol, Constraint& out) {
-  double best = 0;
-  bool found = false;
-  for (size_t b = 0; b < blocks.size(); ++b) {
-    const RowBlock& blk = blocks[b];
-    const Index m = blk.lo.size();
-    if (m == 0) continue;
-    const Vector cz = (*blk.rows) * z;
-    for (Index r = 0; r < m; ++r) {
-      if (in_w[b][r]) continue;
-      const double up = cz[r] - blk.hi[r], down = blk.lo[r] - cz[r];
-      const double v = std::max(up, down);
-      if (v <= tol) continue;
-      const double scaled = v / std::max(blk.rows->row(r).norm(), 1e-300);
-      if (scaled > best) best = scaled, out = {static_cast<int>(b), r, up >= down ? 1 : -1},
-                         found = true;
-    }
-  }
-  return found;
 }
 
 /// State of the block phase at its last KKT point of a restricted problem: box bounds decided
@@ -669,10 +759,13 @@ struct QpSolver::Impl {
       active[i] = z_unconstrained[i] > ub[i] ? 1 : z_unconstrained[i] < lb[i] ? -1 : 0;
     std::vector<std::vector<char>> in_w(blocks.size());
     for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
+    RowCandidates cand(blocks, n);
+    UnitSolves units(L);
+    PdasContext ctx{L, z_unconstrained, chol, units};
     const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
     for (int round = 0; round < settings.max_block_rounds; ++round) {
       if (!pdas(H, g, lb, ub, E, e, z, y, active, settings.pdas_max_iter,
-                settings.pdas_dual_scale, chol, res.iterations))
+                settings.pdas_dual_scale, ctx, res.iterations))
         return false;
       Index worst = -1;
       for (Index j = 0; j < y.size(); ++j)
@@ -692,9 +785,17 @@ struct QpSolver::Impl {
         continue;
       }
       last = {z, active, W, y, true};
-      ++res.row_checks;
+      // The most violated candidate joins W; when none is violated, a full check.
+      const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
       Constraint join{};
-      if (most_violated_row(blocks, in_w, z, settings.row_violation_tol, join)) {
+      double best = 0;
+      bool found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+      if (!found) {
+        ++res.row_checks;
+        cand.full_check(z, settings.row_violation_tol, excluded);
+        found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+      }
+      if (found) {
         const RowBlock& blk = blocks[join.block];
         const Index k = E.rows();
         E.conservativeResize(k + 1, n);
@@ -752,7 +853,6 @@ QpResult QpSolver::solve(const Vector& lb, const Vector& ub, const std::vector<R
     outside += impl_->z_unconstrained[i] > ub[i] || impl_->z_unconstrained[i] < lb[i];
 
   SubsetCholesky chol(H);
-  chol.assign_full(impl_->L);
   BlockState last;
   if (settings.max_block_rounds > 0 &&
       static_cast<double>(outside) > settings.box_pass_fraction * static_cast<double>(n)) {
