@@ -14,6 +14,8 @@ struct TrainOptions {
   int threads = 0;          ///< --threads (0: default/recorded)
   int trials = 0;           ///< --trials override (0: config's)
   int updates = -1;         ///< --updates override (-1: config's)
+  /// --set KEY=VALUE overrides of config entries (dotted keys, JSON values), in order.
+  std::vector<std::string> overrides;
   bool quiet = false;
   bool no_plots = false;
   int stop_after_updates = -1;  ///< testing aid: stop the process after this many updates

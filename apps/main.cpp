@@ -22,6 +22,9 @@ int main(int argc, char** argv) {
   t->add_option("--trials", train.trials, "Override experiment.trials")->check(CLI::PositiveNumber);
   t->add_option("--updates", train.updates, "Override experiment.updates")
       ->check(CLI::NonNegativeNumber);
+  t->add_option("--set", train.overrides,
+                 "Override a config entry: KEY=VALUE with a dotted key and a JSON value, e.g. "
+                 "--set trust_region.model_check=false (repeatable)");
   t->add_flag("--quiet", train.quiet, "Print only errors and the final summary line");
   t->add_flag("--no-plots", train.no_plots, "Skip the PNG plots");
   t->add_option("--stop-after-updates", train.stop_after_updates,

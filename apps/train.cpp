@@ -142,8 +142,10 @@ int run_train(const TrainOptions& o) {
     throw InputError("--resume DIR continues a run with its recorded config: drop --config/--out");
   if (!resume && (o.config_path.empty() || o.out_dir.empty()))
     throw InputError("train needs --config FILE and --out DIR (or --resume DIR)");
-  if (resume && (o.seed >= 0 || o.trials > 0 || o.updates >= 0))
-    throw InputError("--resume keeps the run's seed, trials and updates: drop --seed/--trials/--updates");
+  if (resume && (o.seed >= 0 || o.trials > 0 || o.updates >= 0 || !o.overrides.empty()))
+    throw InputError(
+        "--resume keeps the run's config, seed, trials and updates: drop "
+        "--seed/--trials/--updates/--set");
 
   fs::path dir;
   quad::BenchmarkConfig cfg;
@@ -169,7 +171,12 @@ int run_train(const TrainOptions& o) {
                        "that run with --resume " + dir.string());
     if (fs::exists(dir) && !fs::is_directory(dir))
       throw InputError("--out " + dir.string() + " exists and is not a directory");
-    cfg = quad::load_config(o.config_path);
+    {
+      json doc = read_json_file(o.config_path, "config");
+      quad::apply_overrides(doc, o.overrides);
+      cfg = quad::config_from_json(
+          doc, o.overrides.empty() ? o.config_path : o.config_path + " (with --set overrides)");
+    }
     if (o.seed >= 0) cfg.seed = static_cast<std::uint64_t>(o.seed);
     if (o.trials > 0) cfg.trials = o.trials;
     if (o.updates >= 0) cfg.trial.updates = o.updates;
@@ -182,7 +189,8 @@ int run_train(const TrainOptions& o) {
            {"seed", cfg.seed},
            {"threads", cfg.trial.threads},
            {"trials", cfg.trials},
-           {"config_source", o.config_path}};
+           {"config_source", o.config_path},
+           {"overrides", o.overrides}};
     write_text_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
   }
   cfg.learner.threads = cfg.trial.threads;

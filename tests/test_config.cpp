@@ -59,6 +59,29 @@ TEST(Config, WrongTypeRangeAndRelationsAreNamed) {
   EXPECT_EQ(e, "");
 }
 
+TEST(Config, SetOverridesApplyAndAreChecked) {
+  nlohmann::json j = nlohmann::json::parse(R"({"experiment": {"trials": 5}})");
+  quad::apply_overrides(j, {"trust_region.model_check=false", "experiment.trials=2",
+                            "learner.step_regularization=0.1"});
+  const auto c = quad::config_from_json(j, "test");
+  EXPECT_FALSE(c.learner.trust_region.model_check);
+  EXPECT_EQ(c.trials, 2);
+  EXPECT_DOUBLE_EQ(c.learner.step_regularization, 0.1);
+  try {
+    quad::apply_overrides(j, {"trust_region.model_check"});
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("KEY=VALUE"), std::string::npos) << e.what();
+  }
+  quad::apply_overrides(j, {"trust_region.model_chek=false"});
+  try {
+    quad::config_from_json(j, "test");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("trust_region.model_chek"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Config, MissingAndMalformedFiles) {
   try {
     quad::load_config("/nonexistent/cfg.json");
@@ -101,6 +124,12 @@ TEST_F(CliTest, BadInputExitsWithCode2AndOneLine) {
   c = run("train --config " + (dir / "bad.json").string() + " --out " + (dir / "o").string());
   EXPECT_EQ(c.rc, 2);
   EXPECT_NE(c.err.find("experiment.trails"), std::string::npos) << c.err;
+
+  c = run("train --config " + std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_sim.json --out " +
+          (dir / "o").string() + " --set qp.max_iterations=-3");
+  EXPECT_EQ(c.rc, 2);
+  EXPECT_NE(c.err.find("qp.max_iterations"), std::string::npos) << c.err;
+  EXPECT_FALSE(fs::exists(dir / "o"));
 
   c = run("train --config x.json --out y --threads zero");
   EXPECT_EQ(c.rc, 2);

@@ -229,6 +229,32 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   return c;
 }
 
+void apply_overrides(nlohmann::json& j, const std::vector<std::string>& overrides) {
+  for (const std::string& o : overrides) {
+    const size_t eq = o.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 == o.size())
+      throw InputError("--set " + o + ": expected KEY=VALUE, e.g. --set trust_region.model_check=false");
+    const std::string key = o.substr(0, eq), text = o.substr(eq + 1);
+    nlohmann::json value = nlohmann::json::parse(text, nullptr, false);
+    if (value.is_discarded()) value = text;
+    nlohmann::json* node = &j;
+    size_t start = 0;
+    while (true) {
+      const size_t dot = key.find('.', start);
+      const std::string part = key.substr(start, dot == std::string::npos ? dot : dot - start);
+      if (part.empty()) throw InputError("--set " + o + ": empty part in key '" + key + "'");
+      if (!node->is_object()) throw InputError("--set " + o + ": '" + key.substr(0, start - 1) + "' is not a section");
+      if (dot == std::string::npos) {
+        (*node)[part] = value;
+        break;
+      }
+      node = &(*node)[part];
+      if (node->is_null()) *node = nlohmann::json::object();
+      start = dot + 1;
+    }
+  }
+}
+
 BenchmarkConfig load_config(const std::string& path) {
   return config_from_json(read_json_file(path, "config"), path);
 }

@@ -40,6 +40,10 @@ struct BenchmarkConfig {
 /// Loads a config file over the defaults. Unknown keys, wrong types and out-of-range values
 /// throw InputError naming the file, the key and the fix.
 BenchmarkConfig load_config(const std::string& path);
+/// Applies "dotted.key=VALUE" overrides to a config document (VALUE is JSON; a bare word that
+/// is not JSON counts as a string). Throws InputError on a malformed override; unknown keys are
+/// reported by config_from_json like those of the file.
+void apply_overrides(nlohmann::json& j, const std::vector<std::string>& overrides);
 BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& source);
 nlohmann::json config_to_json(const BenchmarkConfig& c);
 
