@@ -230,8 +230,7 @@ std::string metrics_csv(const TrialState& s) {
 }
 
 std::string trajectory_csv(const Trajectory& traj, const Matrix& outputs, double dt,
-                           const std::vector<std::string>& state_names, bool with_index_column,
-                           int index) {
+                           bool with_index_column, int index) {
   std::ostringstream o;
   o << std::setprecision(17);
   for (Index t = 0; t < traj.states.cols(); ++t) {
@@ -241,7 +240,6 @@ std::string trajectory_csv(const Trajectory& traj, const Matrix& outputs, double
     for (Index i = 0; i < outputs.rows(); ++i) o << ',' << outputs(i, t);
     o << '\n';
   }
-  (void)state_names;
   return o.str();
 }
 

@@ -18,8 +18,7 @@ std::string metrics_csv(const TrialState& s);
 
 /// One trajectory as CSV rows: t (s), the 18 state entries, the policy outputs at x_t.
 std::string trajectory_csv(const Trajectory& traj, const Matrix& outputs, double dt,
-                           const std::vector<std::string>& state_names, bool with_index_column,
-                           int index);
+                           bool with_index_column, int index);
 
 /// Population mean and std (ddof = 0).
 struct MeanStd {

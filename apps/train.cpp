@@ -103,7 +103,9 @@ json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkCo
     if (!t.stop_reason.empty()) s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_reason}});
   s["wall_seconds_this_process"] = wall_seconds;
   s["paper_reference"] = {{"final_terminal_distance_100_samples", {{"mean", 0.20}, {"std", 0.07}}}};
-  (void)cfg;
+  s["protocol"] = {{"updates_per_trial", cfg.trial.updates},
+                   {"rollouts_per_update", cfg.trial.batch_size},
+                   {"test_waypoints", cfg.trial.test_references}};
   return s;
 }
 
@@ -124,7 +126,7 @@ void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
   const double dt = bench.nominal->dynamics().params.dt;
   for (size_t i = 0; i < trajs.size(); ++i)
     csv += trajectory_csv(trajs[i], policy_outputs(*bench.policy, s.theta, trajs[i]), dt,
-                          state_names(), true, static_cast<int>(i));
+                          true, static_cast<int>(i));
   write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
 }
 
@@ -289,7 +291,7 @@ int run_rollout(const RolloutOptions& o) {
   const std::string csv =
       trajectory_header(false) +
       trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
-                     bench.nominal->dynamics().params.dt, state_names(), false, 0);
+                     bench.nominal->dynamics().params.dt, false, 0);
   write_text_file_atomic(o.out_path, csv);
   return 0;
 }

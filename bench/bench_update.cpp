@@ -17,6 +17,7 @@ struct Fixture {
     config.learner.threads = threads;
     if (const char* e = std::getenv("HYGIPO_BENCH_EPS")) config.learner.step_regularization = std::atof(e);
     config.trial.threads = threads;
+    set_blas_threads(threads);
     bench = quad::make_benchmark(config);
     // A policy a few updates into training: start from the default init and take 3 updates so
     // the batch moves and constraints matter.
@@ -30,12 +31,31 @@ struct Fixture {
   }
 };
 
-void BM_FullUpdate(benchmark::State& state) {
-  const int threads = static_cast<int>(state.range(0));
-  Fixture f(threads);
+/// A policy `k` updates into training (seed 0, the learner itself taking the steps), with the
+/// batch the next update sees and the learner state (trust radius) it has then. Later updates
+/// have state constraints active in the QP, unlike the first.
+struct LaterFixture : Fixture {
+  LearnerState learner_state;
+  LaterFixture(int threads, int k) : Fixture(threads) {
+    Learner learner(bench.nominal, bench.policy, bench.task, config.learner);
+    Rng wrng(0, 2);
+    for (int u = 0; u <= k; ++u) {
+      batch.clear();
+      for (int i = 0; i < 4; ++i)
+        batch.push_back(bench.real->rollout(*bench.policy, theta, bench.task.initial_state,
+                                            bench.waypoints->sample(wrng), bench.task.horizon));
+      if (u < k) learner.update(batch, theta);
+    }
+    learner_state = learner.state();
+  }
+};
+
+void run_update_benchmark(benchmark::State& state, const Fixture& f, const LearnerState* start) {
+  const int threads = f.config.learner.threads;
   double lin = 0, lifted = 0, build = 0, solve = 0, check = 0, rollout = 0;
   for (auto _ : state) {
     Learner learner(f.bench.nominal, f.bench.policy, f.bench.task, f.config.learner);
+    if (start) learner.restore(*start);
     Vector theta = f.theta;
     auto t0 = std::chrono::steady_clock::now();
     std::vector<Trajectory> batch(4);
@@ -65,7 +85,23 @@ void BM_FullUpdate(benchmark::State& state) {
   state.counters["qp_solve_s"] = solve / it;
   state.counters["tr_check_s"] = check / it;
 }
+void BM_FullUpdate(benchmark::State& state) {
+  const Fixture f(static_cast<int>(state.range(0)));
+  run_update_benchmark(state, f, nullptr);
+}
 BENCHMARK(BM_FullUpdate)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
+
+/// Update 15 of a seed-0 training run: trust radius adapted, state-constraint rows active.
+void BM_FullUpdateConstrained(benchmark::State& state) {
+  const LaterFixture f(static_cast<int>(state.range(0)), 14);
+  run_update_benchmark(state, f, &f.learner_state);
+}
+BENCHMARK(BM_FullUpdateConstrained)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MinTime(3);
 
 }  // namespace
 

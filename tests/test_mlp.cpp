@@ -2,6 +2,8 @@
 // forward pass, Jacobians against finite differences, policy files.
 #include <gtest/gtest.h>
 
+#include "finite_difference.hpp"
+
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -76,26 +78,17 @@ TEST(MlpPolicy, JacobiansMatchCentralDifferences) {
   Vector x(18), ref = Vector::Zero(18);
   for (int i = 0; i < 18; ++i) x[i] = rng.uniform(-1, 1);
   ref.head(3) << 0.4, 0.7, 0.9;
-  Vector u(3), up(3), um(3);
+  Vector u(3);
   Matrix hx(3, 18), ht(3, 1859);
   p.jacobians(x, ref, th, *data, u, hx, ht);
-  const double h = 1e-6;
-  for (int j = 0; j < 18; ++j) {
-    Vector a = x, b = x;
-    a[j] += h;
-    b[j] -= h;
-    p.evaluate(a, ref, th, *data, up);
-    p.evaluate(b, ref, th, *data, um);
-    EXPECT_LT(((up - um) / (2 * h) - hx.col(j)).lpNorm<Eigen::Infinity>(), 1e-8);
-  }
-  for (int j = 0; j < 1859; ++j) {
-    Vector a = th, b = th;
-    a[j] += h;
-    b[j] -= h;
-    p.evaluate(x, ref, a, *data, up);
-    p.evaluate(x, ref, b, *data, um);
-    ASSERT_LT(((up - um) / (2 * h) - ht.col(j)).lpNorm<Eigen::Infinity>(), 1e-8) << "param " << j;
-  }
+  const Matrix fd_x = test_support::central_difference(
+      [&](const Vector& xs, Vector& out) { p.evaluate(xs, ref, th, *data, out); }, x, 3);
+  const Matrix fd_theta = test_support::central_difference(
+      [&](const Vector& ts, Vector& out) { p.evaluate(x, ref, ts, *data, out); }, th, 3);
+  for (int j = 0; j < 18; ++j)
+    EXPECT_LT((fd_x.col(j) - hx.col(j)).lpNorm<Eigen::Infinity>(), 1e-8) << "state " << j;
+  for (int j = 0; j < 1859; ++j)
+    ASSERT_LT((fd_theta.col(j) - ht.col(j)).lpNorm<Eigen::Infinity>(), 1e-8) << "param " << j;
 }
 
 class PolicyFileTest : public ::testing::Test {

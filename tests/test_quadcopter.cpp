@@ -2,6 +2,8 @@
 // double values, hover equilibrium, rotation drift, the do-nothing baseline.
 #include <gtest/gtest.h>
 
+#include "finite_difference.hpp"
+
 #include <Eigen/Geometry>
 
 #include "hygipo/quadcopter/benchmark.hpp"
@@ -35,28 +37,18 @@ TEST(QuadDynamics, JacobiansMatchCentralDifferences) {
     Vector xn(18);
     Matrix A(18, 18), B(18, 3);
     model.linearize(x, u, xn, A, B);
-    const double h = 1e-6;
-    Vector xp(18), xm(18);
-    for (int j = 0; j < 18; ++j) {
-      Vector a = x, b = x;
-      a[j] += h;
-      b[j] -= h;
-      model.step(a, u, xp);
-      model.step(b, u, xm);
-      const Vector fd = (xp - xm) / (2 * h);
-      EXPECT_LT((fd - A.col(j)).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
+    const Matrix fd_x = test_support::central_difference(
+        [&](const Vector& xs, Vector& out) { model.step(xs, u, out); }, x, 18);
+    const Matrix fd_u = test_support::central_difference(
+        [&](const Vector& us, Vector& out) { model.step(x, us, out); }, u, 18);
+    for (int j = 0; j < 18; ++j)
+      EXPECT_LT((fd_x.col(j) - A.col(j)).lpNorm<Eigen::Infinity>(),
+                1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
           << "state column " << j << " trial " << trial;
-    }
-    for (int j = 0; j < 3; ++j) {
-      Vector a = u, b = u;
-      a[j] += h;
-      b[j] -= h;
-      model.step(x, a, xp);
-      model.step(x, b, xm);
-      const Vector fd = (xp - xm) / (2 * h);
-      EXPECT_LT((fd - B.col(j)).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.col(j).lpNorm<Eigen::Infinity>()))
+    for (int j = 0; j < 3; ++j)
+      EXPECT_LT((fd_u.col(j) - B.col(j)).lpNorm<Eigen::Infinity>(),
+                1e-6 * (1 + B.col(j).lpNorm<Eigen::Infinity>()))
           << "input column " << j;
-    }
   }
 }
 

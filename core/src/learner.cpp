@@ -77,7 +77,7 @@ void Learner::shrink_radius() {
 void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vector& theta,
                                 BatchModel& bm, UpdateRecord* rec) {
   const auto B = static_cast<int>(batch.size());
-  const int n = model_->state_dim(), k = policy_->num_params();
+  const int k = policy_->num_params();
   const SensitivityRows& rows = linearizer_.rows();
   while (static_cast<int>(workspaces_.size()) < B)
     workspaces_.push_back(std::make_unique<LinearizationWorkspace>(*model_, *policy_));
@@ -174,7 +174,6 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
   }
   bm.H.triangularView<Eigen::StrictlyUpper>() = bm.H.transpose();
   if (rec) rec->qp_build_seconds = seconds_since(t0);
-  (void)n;
 }
 
 double Learner::hybrid_cost(const std::vector<Trajectory>& batch,

@@ -235,7 +235,6 @@ class RowCandidates {
 /// change and by a fresh factorization otherwise.
 bool move_factor(SubsetCholesky& chol, const std::vector<char>& is_free_target,
                  const std::vector<Index>& target) {
-  const Index n = static_cast<Index>(is_free_target.size());
   std::vector<Index> leave, join;
   for (Index i : chol.free())
     if (!is_free_target[i]) leave.push_back(i);
@@ -249,7 +248,6 @@ bool move_factor(SubsetCholesky& chol, const std::vector<char>& is_free_target,
   double lambda = 0;
   for (Index i : join)
     if (!chol.append(i, l, lambda)) return chol.factor(target);
-  (void)n;
   return true;
 }
 
