@@ -30,18 +30,37 @@ add_library(hygipo_core
   core/src/experiment.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-  PRIVATE proxsuite::proxsuite OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
+  PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
+set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE)
 
 add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp)
 target_include_directories(hygipo_quadcopter PUBLIC quadcopter/include)
 target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
+set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
-add_executable(hygipo apps/main.cpp apps/train.cpp apps/run_output.cpp)
-target_link_libraries(hygipo PRIVATE hygipo_quadcopter CLI11::CLI11 OpenMP::OpenMP_CXX)
-target_compile_definitions(hygipo PRIVATE
+# The tool's commands as a library: the CLI and the Python module run the same code.
+add_library(hygipo_app apps/train.cpp apps/run_output.cpp)
+target_link_libraries(hygipo_app PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
+target_compile_definitions(hygipo_app PRIVATE
   HYGIPO_PYTHON="${HYGIPO_PYTHON}"
   HYGIPO_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/python/plot_results.py")
+set_target_properties(hygipo_app PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+add_executable(hygipo apps/main.cpp)
+target_link_libraries(hygipo PRIVATE hygipo_app CLI11::CLI11)
+
+# Python module hygipo._core, built next to the package sources (python/hygipo) so that the
+# project's virtualenv imports it from the checkout (scripts/setup.sh registers python/).
+option(HYGIPO_BUILD_PYTHON "Build the Python module hygipo._core" ON)
+if(HYGIPO_BUILD_PYTHON)
+  find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp)
+  target_link_libraries(_core PRIVATE hygipo_app)
+  set_target_properties(_core PROPERTIES LIBRARY_OUTPUT_DIRECTORY
+    "${CMAKE_CURRENT_SOURCE_DIR}/python/hygipo")
+endif()
 
 if(HYGIPO_BUILD_TESTS)
   enable_testing()

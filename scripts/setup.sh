@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # Installs everything hygipo needs on Debian 12 and builds it.
-#   Debian packages: compiler, CMake, Eigen, OpenBLAS, GoogleTest, Google Benchmark, CLI11, nlohmann-json.
-#   Python virtualenv .venv (Debian's python3): proxsuite (header-only dense QP, found through cmeel),
-#   numpy and matplotlib for plots.
+#   Debian packages: compiler, CMake, Eigen, OpenBLAS, GoogleTest, Google Benchmark, CLI11,
+#   nlohmann-json, pybind11, and python3-torch (1.13, CPU) for the PPO baseline.
+#   Python virtualenv .venv (Debian's python3, with its system packages visible for torch and
+#   numpy): python/requirements.txt (proxsuite headers via cmeel for the tests' reference QP
+#   solver, matplotlib, gymnasium, pytest, …) and stable-baselines3 2.4.1 with --no-deps
+#   (Debian's torch reports a pre-release version that pip's resolver rejects).
+#   The checkout's python/ directory is registered in the venv, so `import hygipo` works.
 # Usage: scripts/setup.sh [--no-build]
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -10,7 +14,7 @@ cd "$here"
 
 apt_packages=(build-essential cmake ninja-build pkg-config libeigen3-dev libopenblas-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev nlohmann-json3-dev libcereal-dev
-  python3-venv python3-dev)
+  python3-venv python3-dev pybind11-dev python3-numpy python3-torch)
 missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -23,15 +27,24 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 venv="$here/.venv"
+if [ -f "$venv/pyvenv.cfg" ] && ! grep -q "include-system-site-packages = true" "$venv/pyvenv.cfg"; then
+  echo "[setup] recreating $venv with system site packages (Debian's torch)"
+  rm -rf "$venv"
+fi
 if [ ! -x "$venv/bin/python" ]; then
   echo "[setup] creating $venv"
-  /usr/bin/python3 -m venv "$venv"
+  /usr/bin/python3 -m venv --system-site-packages "$venv"
 fi
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$here/python/requirements.txt"
+pip=("$venv/bin/python" -m pip install -q --disable-pip-version-check)
+"${pip[@]}" -r "$here/python/requirements.txt"
+"${pip[@]}" --no-deps stable-baselines3==2.4.1
+site="$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+echo "$here/python" > "$site/hygipo-checkout.pth"
 
 if [ "${1:-}" != "--no-build" ]; then
   cmeel_prefix="$("$venv/bin/python" -m cmeel cmake)"
   cmake -S "$here" -B "$here/build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-    -DCMAKE_PREFIX_PATH="$cmeel_prefix" -DHYGIPO_PYTHON="$venv/bin/python" >/dev/null
+    -DCMAKE_PREFIX_PATH="$cmeel_prefix" -DHYGIPO_PYTHON="$venv/bin/python" \
+    -DPython_EXECUTABLE="$venv/bin/python" >/dev/null
   cmake --build "$here/build" -j "$(nproc)"
 fi
