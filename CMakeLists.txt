@@ -75,6 +75,13 @@ if(HYGIPO_BUILD_TESTS)
   add_dependencies(hygipo_tests hygipo)
   include(GoogleTest)
   gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
+  if(HYGIPO_BUILD_PYTHON)
+    add_test(NAME python_tests
+      COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)
+    set_tests_properties(python_tests PROPERTIES
+      ENVIRONMENT "HYGIPO_BINARY=$<TARGET_FILE:hygipo>;PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/python;OMP_NUM_THREADS=1"
+      TIMEOUT 900)
+  endif()
 endif()
 
 if(HYGIPO_BUILD_BENCH)
