@@ -470,6 +470,7 @@ class DualActiveSet {
         if (!set_reduced_minimiser()) return QpStatus::NotFinite;
       }
     }
+    set_lagrangian_gradient();
     bool checked = false;
     while (true) {
       Constraint p{};
@@ -584,11 +585,13 @@ class DualActiveSet {
     rows_.erase(rows_.begin() + j);
   }
 
-  /// ∂_iℒ = (Hz + g)_i + Σ_W u_w n_w,i for a fixed variable i (p not yet active).
-  double lagrangian_gradient(Index i) const {
-    double grad = H_.col(i).dot(z_) + g_[i];
-    for (Index j = 0; j < q_(); ++j) grad += u_[j] * normal_entry(rows_[j], i);
-    return grad;
+  /// ∂ℒ = Hz + g + Σ_W u_w n_w at the current point (kept for the fixed variables between
+  /// steps by adding t·rate).
+  void set_lagrangian_gradient() {
+    grad_ = H_ * z_ + g_;
+    for (Index j = 0; j < q_(); ++j)
+      for (Index i = 0; i < n_; ++i)
+        if (sigma_[i] != 0) grad_[i] += u_[j] * normal_entry(rows_[j], i);
   }
 
   /// Adds violated constraint p, releasing constraints on the way. Solved = p joined.
@@ -601,8 +604,8 @@ class DualActiveSet {
     std::vector<Index> fixed_idx;
     for (Index i = 0; i < n_; ++i)
       if (sigma_[i] != 0) fixed_idx.push_back(i);
-    Vector grad(n_), rate(n_), dz_full(n_);
-    for (Index i : fixed_idx) grad[i] = lagrangian_gradient(i);
+    Vector& grad = grad_;
+    Vector rate(n_), dz_full(n_);
     while (true) {
       if (--iterations < 0) return QpStatus::MaxIterations;
       const Index nf = nf_(), q = q_();
@@ -634,10 +637,22 @@ class DualActiveSet {
           if (t < t_dual) t_dual = t, drop = j, drop_kind = 1;
         }
       if (!fixed_idx.empty()) {
-        dz_full.setZero();
-        for (Index a = 0; a < nf; ++a) dz_full[F[a]] = dz_free[a];
+        // (H dz)_i = Σ_F H(F_a, i) dz_a (H symmetric: column i is contiguous); the gathered sum
+        // costs |F| per fixed variable, the full dot product n.
+        const bool gather = 2 * nf < n_;
+        if (!gather) {
+          dz_full.setZero();
+          for (Index a = 0; a < nf; ++a) dz_full[F[a]] = dz_free[a];
+        }
         for (Index i : fixed_idx) {
-          double r = H_.col(i).dot(dz_full) + normal_entry(p, i);
+          double hdz = 0;
+          if (gather) {
+            const double* col = H_.col(i).data();
+            for (Index a = 0; a < nf; ++a) hdz += col[F[a]] * dz_free[a];
+          } else {
+            hdz = H_.col(i).dot(dz_full);
+          }
+          double r = hdz + normal_entry(p, i);
           for (Index j = 0; j < q; ++j) r += du[j] * normal_entry(rows_[j], i);
           rate[i] = r;
           const double u_i = std::max(-sigma_[i] * grad[i], 0.0), r_i = -sigma_[i] * r;
@@ -660,6 +675,7 @@ class DualActiveSet {
       if (!dependent && t_primal <= t_dual) {
         if (p.block < 0) {
           fix_variable(p.index, p.sign);
+          grad_[p.index] = -p.sign * u_p;  // its multiplier is u_p
         } else {
           if (q >= U_.cols()) U_.conservativeResize(n_, 2 * U_.cols());
           U_.col(q).head(nf) = w;
@@ -692,6 +708,7 @@ class DualActiveSet {
   Matrix U_;                      // top-left |F|×|W|: L⁻¹N
   std::vector<Constraint> rows_;  // W
   Vector u_;                      // multipliers of W
+  Vector grad_;                   // ∂ℒ, valid on the fixed variables
   std::vector<std::vector<char>> row_sign_;  // sign of each row in W, 0 outside
   RowCandidates cand_;
 };
