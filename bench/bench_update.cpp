@@ -31,22 +31,31 @@ struct Fixture {
   }
 };
 
-/// A policy `k` updates into training (seed 0, the learner itself taking the steps), with the
-/// batch the next update sees and the learner state (trust radius) it has then. Later updates
-/// have state constraints active in the QP, unlike the first.
-struct LaterFixture : Fixture {
+/// The first update of a seed-0 training run (the learner itself taking the steps) whose QP
+/// has state-constraint rows active, with the policy, batch and learner state (trust radius)
+/// it starts from. `update` is its number (1-based).
+struct ConstrainedFixture : Fixture {
   LearnerState learner_state;
-  LaterFixture(int threads, int k) : Fixture(threads) {
+  int update = 0;
+  explicit ConstrainedFixture(int threads) : Fixture(threads) {
     Learner learner(bench.nominal, bench.policy, bench.task, config.learner);
     Rng wrng(0, 2);
-    for (int u = 0; u <= k; ++u) {
+    for (int u = 1; u <= 25; ++u) {
       batch.clear();
       for (int i = 0; i < 4; ++i)
         batch.push_back(bench.real->rollout(*bench.policy, theta, bench.task.initial_state,
                                             bench.waypoints->sample(wrng), bench.task.horizon));
-      if (u < k) learner.update(batch, theta);
+      const LearnerState before = learner.state();
+      Vector next = theta;
+      const UpdateRecord rec = learner.update(batch, next);
+      if (rec.qp_active_rows > 0) {
+        learner_state = before;
+        update = u;
+        return;
+      }
+      theta = next;
     }
-    learner_state = learner.state();
+    throw std::runtime_error("no update with active rows in 25 updates");
   }
 };
 
@@ -91,10 +100,11 @@ void BM_FullUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_FullUpdate)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
 
-/// Update 15 of a seed-0 training run: trust radius adapted, state-constraint rows active.
+/// The first update of a training run with state-constraint rows active in the QP.
 void BM_FullUpdateConstrained(benchmark::State& state) {
-  const LaterFixture f(static_cast<int>(state.range(0)), 14);
+  const ConstrainedFixture f(static_cast<int>(state.range(0)));
   run_update_benchmark(state, f, &f.learner_state);
+  state.counters["update"] = f.update;
 }
 BENCHMARK(BM_FullUpdateConstrained)
     ->Arg(1)

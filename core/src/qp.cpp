@@ -761,9 +761,31 @@ struct QpSolver::Impl {
   /// are equalities of the PDAS problem; a row whose multiplier has the wrong sign leaves W,
   /// the most violated row joins it. True with `res` filled when it ends at a KKT point of the
   /// full problem; otherwise `last` holds its last restricted KKT point (if any).
+  /// The previous solve's solution and active sets (same H, g and rows; another box): the
+  /// block phase starts from them when the trust-region loop re-solves with a smaller radius.
+  struct WarmStart {
+    Vector z;
+    std::vector<int> active;
+    std::vector<Constraint> rows;
+    bool valid = false;
+  } warm;
+
+  void remember(const QpResult& res, const Vector& lb, const Vector& ub) {
+    const Index n = H.rows();
+    warm.z = res.z;
+    warm.active.assign(n, 0);
+    for (Index i = 0; i < n; ++i) warm.active[i] = res.z[i] >= ub[i] ? 1 : res.z[i] <= lb[i] ? -1 : 0;
+    warm.rows.clear();
+    for (size_t b = 0; b < res.row_duals.size(); ++b)
+      for (Index r = 0; r < res.row_duals[b].size(); ++r)
+        if (res.row_duals[b][r] != 0)
+          warm.rows.push_back({static_cast<int>(b), r, res.row_duals[b][r] > 0 ? 1 : -1});
+    warm.valid = true;
+  }
+
   bool block_phase(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
                    const QpSettings& settings, SubsetCholesky& chol, BlockState& last,
-                   QpResult& res) const {
+                   QpResult& res, bool use_warm) const {
     const Index n = H.rows();
     Vector z = z_unconstrained.cwiseMax(lb).cwiseMin(ub);
     std::vector<Constraint> W;
@@ -774,6 +796,21 @@ struct QpSolver::Impl {
       active[i] = z_unconstrained[i] > ub[i] ? 1 : z_unconstrained[i] < lb[i] ? -1 : 0;
     std::vector<std::vector<char>> in_w(blocks.size());
     for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
+    if (use_warm) {
+      z = warm.z.cwiseMax(lb).cwiseMin(ub);
+      active = warm.active;
+      for (const Constraint& c : warm.rows) {
+        const RowBlock& blk = blocks[c.block];
+        const Index k = E.rows();
+        E.conservativeResize(k + 1, n);
+        e.conservativeResize(k + 1);
+        E.row(k) = c.sign * blk.rows->row(c.index);
+        e[k] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+        W.push_back(c);
+        in_w[c.block][c.index] = 1;
+      }
+      y = Vector::Zero(E.rows());
+    }
     RowCandidates cand(blocks, n);
     UnitSolves units(L);
     PdasContext ctx{L, z_unconstrained, chol, units};
@@ -872,7 +909,17 @@ QpResult QpSolver::solve(const Vector& lb, const Vector& ub, const std::vector<R
   if (settings.max_block_rounds > 0 &&
       static_cast<double>(outside) > settings.box_pass_fraction * static_cast<double>(n)) {
     res.used_box_pass = true;
-    if (impl_->block_phase(lb, ub, blocks, settings, chol, last, res)) return res;
+    // From the previous solve's active sets if there is one, else (or if that fails) cold.
+    bool solved = impl_->warm.valid &&
+                  impl_->block_phase(lb, ub, blocks, settings, chol, last, res, true);
+    if (!solved) {
+      last = BlockState{};
+      solved = impl_->block_phase(lb, ub, blocks, settings, chol, last, res, false);
+    }
+    if (solved) {
+      impl_->remember(res, lb, ub);
+      return res;
+    }
   }
   // Exact phase: from the block phase's last restricted KKT point, or from the unconstrained
   // minimiser.
@@ -921,6 +968,7 @@ QpResult QpSolver::solve(const Vector& lb, const Vector& ub, const std::vector<R
     }
   res.z = z;
   finish(H, g, lb, ub, blocks, res);
+  impl_->remember(res, lb, ub);
   return res;
 }
 
