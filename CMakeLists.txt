@@ -40,7 +40,7 @@ target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # The tool's commands as a library: the CLI and the Python module run the same code.
-add_library(hygipo_app apps/train.cpp apps/run_output.cpp)
+add_library(hygipo_app apps/train.cpp apps/run_output.cpp apps/export.cpp)
 target_link_libraries(hygipo_app PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(hygipo_app PRIVATE
   HYGIPO_PYTHON="${HYGIPO_PYTHON}"
@@ -67,7 +67,8 @@ if(HYGIPO_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_executable(hygipo_tests
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
-    tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp)
+    tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
+    tests/test_export.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"

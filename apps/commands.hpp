@@ -31,4 +31,12 @@ struct RolloutOptions {
 };
 int run_rollout(const RolloutOptions& o);
 
+struct ExportOptions {
+  std::string policy_path, out_dir = ".", name = "hygipo_policy", format = "c",
+                            precision = "double";
+  bool force = false;
+};
+/// Writes NAME.h and NAME.c evaluating the policy (see apps/export.cpp).
+int run_export(const ExportOptions& o);
+
 }  // namespace hygipo::app

@@ -44,6 +44,15 @@ int main(int argc, char** argv) {
   r->add_option("--config", ro.config_path, "Config file for the system parameters (default: spec)");
   r->add_flag("--force", ro.force, "Overwrite an existing output file");
 
+  ExportOptions ex;
+  auto* e = app.add_subcommand("export", "Write a policy as dependency-free C source");
+  e->add_option("--policy", ex.policy_path, "Policy file (hygipo-policy JSON)")->required();
+  e->add_option("--format", ex.format, "Output language (c)");
+  e->add_option("--out", ex.out_dir, "Output directory (default .)");
+  e->add_option("--name", ex.name, "C identifier prefix and file name (default hygipo_policy)");
+  e->add_option("--precision", ex.precision, "double or float (microcontrollers without an FPU for doubles)");
+  e->add_flag("--force", ex.force, "Overwrite existing files");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -56,6 +65,7 @@ int main(int argc, char** argv) {
   try {
     if (*t) return run_train_entry(train);
     if (*r) return run_rollout(ro);
+    if (*e) return run_export(ex);
   } catch (const hygipo::InputError& e) {
     std::cerr << "hygipo: error: " << e.what() << "\n";
     return 2;
