@@ -123,7 +123,7 @@ void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
   std::vector<Vector> refs(s.test_references.begin(), s.test_references.begin() + static_cast<long>(shown));
   const std::vector<Trajectory> trajs = runner.rollouts(s.theta, refs);
   std::string csv = trajectory_header(true);
-  const double dt = bench.nominal->dynamics().params.dt;
+  const double dt = bench.command_period;
   for (size_t i = 0; i < trajs.size(); ++i)
     csv += trajectory_csv(trajs[i], policy_outputs(*bench.policy, s.theta, trajs[i]), dt,
                           true, static_cast<int>(i));
@@ -283,7 +283,7 @@ int run_rollout(const RolloutOptions& o) {
     throw InputError("policy file " + o.policy_path + ": reference_inputs must be [0, 1, 2]");
   const Eigen::Vector3d p(o.waypoint[0], o.waypoint[1], o.waypoint[2]);
   const Vector ref = quad::waypoint_reference(p);
-  const quad::QuadModel& model = o.system == "real" ? *bench.real_model : *bench.nominal;
+  const NominalModel& model = o.system == "real" ? *bench.real_model : *bench.nominal;
   std::shared_ptr<const NominalModel> shared(std::shared_ptr<const NominalModel>{}, &model);
   ModelRealSystem system(shared);
   const Trajectory tr = system.rollout(*bench.policy, pf.theta, bench.task.initial_state, ref,
@@ -291,7 +291,7 @@ int run_rollout(const RolloutOptions& o) {
   const std::string csv =
       trajectory_header(false) +
       trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
-                     bench.nominal->dynamics().params.dt, false, 0);
+                     bench.command_period, false, 0);
   write_text_file_atomic(o.out_path, csv);
   return 0;
 }

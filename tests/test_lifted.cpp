@@ -87,6 +87,29 @@ TEST(LiftedSensitivities, QuadcopterStartStateTermPredicts) {
                       Vector::Zero(b.policy->num_params()), dx0, 1e-3);
 }
 
+// The hardware protocol: 50 Hz commands over the 200 Hz controller (4 substeps, command held),
+// N = 100 command steps from a start hover at (0, 0, 0.5) that the real rollouts miss.
+TEST(LiftedSensitivities, CommandRateModelPredictsThetaAndStartStateTerms) {
+  quad::BenchmarkConfig cfg;
+  cfg.command_substeps = 4;
+  cfg.task.horizon = 100;
+  cfg.task.start_position = {0.0, 0.0, 0.5};
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  EXPECT_DOUBLE_EQ(b.command_period, 0.02);
+  Rng rng(3, 0);
+  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
+  Vector dtheta(b.policy->num_params());
+  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
+  Vector dx0 = Vector::Zero(18);
+  dx0.head(3) << 0.05, -0.04, 0.03;     // mocap-sized start offsets
+  dx0.segment(12, 3) << 0.1, 0.05, -0.08;
+  const Vector ref = quad::waypoint_reference({0.5, 0.7, 0.8});
+  expect_second_order(*b.nominal, *b.policy, theta, b.task.initial_state, ref, 100, dtheta,
+                      Vector::Zero(18), 4e-4);
+  expect_second_order(*b.nominal, *b.policy, theta, b.task.initial_state, ref, 100,
+                      Vector::Zero(b.policy->num_params()), dx0, 1e-2);
+}
+
 TEST(LiftedSensitivities, GenericSystemPredictionIsSecondOrderAccurate) {
   const test_systems::DoubleIntegratorModel model(test_systems::DoubleIntegrator{});
   const auto policy = test_systems::double_integrator_policy();

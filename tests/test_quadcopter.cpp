@@ -95,6 +95,34 @@ TEST(QuadDynamics, HoverIsEquilibriumOfNominalModel) {
   EXPECT_NEAR(xn[14], expected_vz, 2e-4);
 }
 
+TEST(HeldInputModel, IsTheCompositionAndItsJacobiansMatchCentralDifferences) {
+  auto base = std::make_shared<QuadModel>(QuadDynamics{QuadParams{}});
+  const HeldInputModel model(base, 4);
+  Rng rng(8, 0);
+  for (int trial = 0; trial < 5; ++trial) {
+    const State x = random_state(rng, 1.0, 3.0);
+    Vector u(3);
+    for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.5, 1.5);
+    Vector xn(18), a = x, b(18);
+    Matrix A(18, 18), B(18, 3);
+    model.linearize(x, u, xn, A, B);
+    for (int k = 0; k < 4; ++k) {
+      base->step(a, u, b);
+      a = b;
+    }
+    Vector stepped(18);
+    model.step(x, u, stepped);
+    EXPECT_EQ(stepped, a);  // exactly four held steps
+    EXPECT_LT((xn - a).lpNorm<Eigen::Infinity>(), 1e-12);  // the AD pass's value
+    const Matrix fd_x = test_support::central_difference(
+        [&](const Vector& xs, Vector& out) { model.step(xs, u, out); }, x, 18);
+    const Matrix fd_u = test_support::central_difference(
+        [&](const Vector& us, Vector& out) { model.step(x, us, out); }, u, 18);
+    EXPECT_LT((fd_x - A).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + A.lpNorm<Eigen::Infinity>()));
+    EXPECT_LT((fd_u - B).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.lpNorm<Eigen::Infinity>()));
+  }
+}
+
 TEST(QuadDynamics, RotationStaysOrthonormalOver400AggressiveSteps) {
   QuadParams params;
   params.body.mass *= 1.2;

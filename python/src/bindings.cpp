@@ -99,7 +99,7 @@ class Simulator {
   }
   Vector start_state() const { return bench_.task.initial_state; }
   int horizon() const { return bench_.task.horizon; }
-  double dt() const { return cfg_.nominal.dt; }
+  double dt() const { return cfg_.nominal.dt * cfg_.command_substeps; }  // command period
   double command_limit() const { return cfg_.nominal.controller.command_limit; }
   double terminal_weight() const { return cfg_.task.terminal_position_weight; }
   double running_weight() const { return cfg_.task.running_position_weight; }
@@ -182,7 +182,8 @@ class BatchSimulator {
         const Eigen::Vector3d u = actions.row(i).transpose();
         const Eigen::Vector3d p_ref = ref_.row(i).transpose();
         double r = -cfg_.task.running_position_weight * (x.head<3>() - p_ref).squaredNorm();
-        const V18 next = dyn_[i].step<double>(x, u);
+        V18 next = x;
+        for (int k = 0; k < cfg_.command_substeps; ++k) next = dyn_[i].step<double>(next, u);
         x_.row(i) = next.transpose();
         ++t_[i];
         done[i] = t_[i] >= horizon_;

@@ -167,6 +167,7 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   c.seed = static_cast<std::uint64_t>(seed);
 
   r.number("simulation.dt", c.nominal.dt, 1e-6, 1.0);
+  r.integer("simulation.command_substeps", c.command_substeps, 1, 10000);
   r.number("simulation.gravity", c.nominal.body.gravity, 0.0, 100.0);
   r.number("nominal.mass", c.nominal.body.mass, 1e-6, 1e4);
   r.vec3("nominal.inertia", c.nominal.body.inertia, 1e-12, 1e4);
@@ -275,7 +276,9 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                      {"test_waypoints", c.trial.test_references},
                      {"max_consecutive_failures", c.trial.max_consecutive_failures},
                      {"seed", c.seed}};
-  j["simulation"] = {{"dt", c.nominal.dt}, {"gravity", c.nominal.body.gravity}};
+  j["simulation"] = {{"dt", c.nominal.dt},
+                     {"command_substeps", c.command_substeps},
+                     {"gravity", c.nominal.body.gravity}};
   j["nominal"] = {{"mass", c.nominal.body.mass}, {"inertia", v3(c.nominal.body.inertia)}};
   j["real"] = {{"mass_scale", c.real_mass_scale}, {"inertia_scale", c.real_inertia_scale}};
   j["controller"] = {{"mass", ctl.mass},
@@ -340,8 +343,15 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   QuadDynamics real{c.nominal};
   real.params.body.mass *= c.real_mass_scale;
   real.params.body.inertia *= c.real_inertia_scale;
-  b.nominal = std::make_shared<QuadModel>(nominal);
-  b.real_model = std::make_shared<QuadModel>(real);
+  std::shared_ptr<const NominalModel> fa = std::make_shared<QuadModel>(nominal);
+  std::shared_ptr<const NominalModel> fr = std::make_shared<QuadModel>(real);
+  if (c.command_substeps > 1) {
+    fa = std::make_shared<HeldInputModel>(fa, c.command_substeps);
+    fr = std::make_shared<HeldInputModel>(fr, c.command_substeps);
+  }
+  b.nominal = fa;
+  b.real_model = fr;
+  b.command_period = c.nominal.dt * c.command_substeps;
   b.real = std::make_shared<ModelRealSystem>(b.real_model);
   std::vector<int> layers{layout::kStateDim + 3};
   layers.insert(layers.end(), c.hidden_layers.begin(), c.hidden_layers.end());

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "hygipo/experiment.hpp"
+#include "hygipo/held_input_model.hpp"
 #include "hygipo/mlp_policy.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/dynamics.hpp"
@@ -28,6 +29,8 @@ struct BenchmarkConfig {
   QuadParams nominal;              ///< f_A and the onboard controller
   double real_mass_scale = 1.2;    ///< f_R mass = scale · nominal mass
   double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
+  /// Simulation steps per policy command (zero-order hold); 1 = the policy runs at 1/dt.
+  int command_substeps = 1;
   TaskConfig task;
   std::vector<int> hidden_layers{32, 32};
   LearnerSettings learner;
@@ -48,8 +51,11 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
 nlohmann::json config_to_json(const BenchmarkConfig& c);
 
 struct Benchmark {
-  std::shared_ptr<const QuadModel> nominal;
-  std::shared_ptr<const QuadModel> real_model;
+  /// f_A and the simulated f_R at the command rate: the 200 Hz map (QuadModel) composed over
+  /// `command_substeps` steps with the command held (HeldInputModel) when that is > 1.
+  std::shared_ptr<const NominalModel> nominal;
+  std::shared_ptr<const NominalModel> real_model;
+  double command_period = 0;  ///< s, dt · command_substeps
   std::shared_ptr<const ModelRealSystem> real;
   std::shared_ptr<const MlpPolicy> policy;
   TaskSpec task;
