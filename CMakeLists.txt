@@ -34,7 +34,7 @@ target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_j
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE)
 
-add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp)
+add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/hardware_sim.cpp)
 target_include_directories(hygipo_quadcopter PUBLIC quadcopter/include)
 target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -68,7 +68,7 @@ if(HYGIPO_BUILD_TESTS)
   add_executable(hygipo_tests
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
-    tests/test_export.cpp)
+    tests/test_export.cpp tests/test_hardware_sim.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"

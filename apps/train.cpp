@@ -212,7 +212,7 @@ int run_train(const TrainOptions& o) {
       s = trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
     } else {
       s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
-                              *bench.waypoints, cfg.trial.test_references);
+                              *bench.test_waypoints, cfg.trial.test_references);
     }
     if (!s.finished) {
       TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,

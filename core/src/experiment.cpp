@@ -20,6 +20,11 @@ void TrialSettings::validate() const {
   if (max_consecutive_failures < 1)
     throw InputError("experiment.max_consecutive_failures must be >= 1");
   if (threads < 1) throw InputError("threads must be >= 1");
+  if (rollouts_per_reference < 1) throw InputError("experiment.rollouts_per_waypoint must be >= 1");
+  if (!training_references.empty() &&
+      batch_size != static_cast<int>(training_references.size()) * rollouts_per_reference)
+    throw InputError("experiment.batch_size must equal the number of task.training_waypoints times "
+                     "experiment.rollouts_per_waypoint");
 }
 
 TrialState initial_trial_state(int trial, std::uint64_t seed, const Policy& policy,
@@ -53,20 +58,37 @@ TrialRunner::TrialRunner(std::shared_ptr<const NominalModel> model,
   trial_.validate();
 }
 
-std::vector<Trajectory> TrialRunner::rollouts(const Vector& theta,
-                                              const std::vector<Vector>& refs) const {
+namespace {
+/// SplitMix64 finalizer: decorrelates consecutive integers.
+std::uint64_t mix(std::uint64_t z) {
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+}  // namespace
+
+std::uint64_t TrialRunner::rollout_seed_base(std::uint64_t trial_seed, int update, int kind) {
+  return mix(mix(mix(trial_seed) ^ static_cast<std::uint64_t>(update)) ^
+             static_cast<std::uint64_t>(kind));
+}
+
+std::vector<Trajectory> TrialRunner::rollouts(const Vector& theta, const std::vector<Vector>& refs,
+                                              std::uint64_t seed_base) const {
   std::vector<Trajectory> out(refs.size());
   const int threads = real_->concurrent_rollouts() ? trial_.threads : 1;
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
   for (int i = 0; i < static_cast<int>(refs.size()); ++i)
-    out[i] = real_->rollout(*policy_, theta, task_.initial_state, refs[i], task_.horizon);
+    out[i] = real_->rollout_seeded(*policy_, theta, task_.initial_state, refs[i], task_.horizon,
+                                   mix(seed_base ^ static_cast<std::uint64_t>(i)));
   return out;
 }
 
 void TrialRunner::evaluate(const Vector& theta, const std::vector<Vector>& references,
-                           IterationMetrics& m, std::vector<Trajectory>* trajectories) const {
+                           IterationMetrics& m, std::vector<Trajectory>* trajectories,
+                           std::uint64_t seed_base) const {
   const auto t0 = Clock::now();
-  std::vector<Trajectory> trajs = rollouts(theta, references);
+  std::vector<Trajectory> trajs = rollouts(theta, references, seed_base);
   double cost = 0, dist = 0, dist2 = 0;
   int good = 0;
   m.test_diverged = 0;
@@ -93,7 +115,7 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
   if (s.history.empty()) {
     IterationMetrics m;
     m.learning_cost = std::numeric_limits<double>::quiet_NaN();
-    evaluate(s.theta, s.test_references, m);
+    evaluate(s.theta, s.test_references, m, nullptr, rollout_seed_base(s.seed, 0, 1));
     s.learner.radius = learner_.radius();
     s.history.push_back(m);
     on_checkpoint(s);
@@ -104,9 +126,16 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
     m.update = s.completed_updates + 1;
     m.samples = s.history.back().samples + trial_.batch_size;
     std::vector<Vector> refs;
-    for (int i = 0; i < trial_.batch_size; ++i) refs.push_back(training_sampler_->sample(s.training_rng));
+    if (trial_.training_references.empty()) {
+      for (int i = 0; i < trial_.batch_size; ++i)
+        refs.push_back(training_sampler_->sample(s.training_rng));
+    } else {
+      for (const Vector& r : trial_.training_references)
+        for (int k = 0; k < trial_.rollouts_per_reference; ++k) refs.push_back(r);
+    }
     auto t0 = Clock::now();
-    std::vector<Trajectory> batch = rollouts(s.theta, refs), usable;
+    std::vector<Trajectory> batch = rollouts(s.theta, refs, rollout_seed_base(s.seed, m.update, 0)),
+                            usable;
     m.rollout_seconds = seconds_since(t0);
     double cost = 0;
     for (auto& tr : batch) {
@@ -145,7 +174,7 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
       if (m.update_record.accepted) s.previous_theta = before;
     }
     s.consecutive_failures = failed ? s.consecutive_failures + 1 : 0;
-    evaluate(s.theta, s.test_references, m);
+    evaluate(s.theta, s.test_references, m, nullptr, rollout_seed_base(s.seed, m.update, 1));
     s.completed_updates += 1;
     s.learner = learner_.state();
     s.history.push_back(m);

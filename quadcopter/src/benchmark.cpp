@@ -94,6 +94,30 @@ class Reader {
       out.push_back(e.get<int>());
     }
   }
+  void choice(const std::string& key, std::string& out, const std::vector<std::string>& allowed) {
+    const auto* v = find(key);
+    if (!v) return;
+    std::string list;
+    for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + ("\"" + a + "\"");
+    if (!v->is_string()) fail(key, "must be one of " + list);
+    const std::string x = v->get<std::string>();
+    if (std::find(allowed.begin(), allowed.end(), x) == allowed.end())
+      fail(key, "\"" + x + "\" is not one of " + list);
+    out = x;
+  }
+  void vec3_list(const std::string& key, std::vector<Eigen::Vector3d>& out, double lo, double hi) {
+    const auto* v = find(key);
+    if (!v) return;
+    if (!v->is_array()) fail(key, "must be an array of [x, y, z] arrays");
+    out.clear();
+    for (const auto& e : *v) {
+      if (!e.is_array() || e.size() != 3 || !e[0].is_number() || !e[1].is_number() || !e[2].is_number())
+        fail(key, "must be an array of [x, y, z] arrays");
+      Eigen::Vector3d p(e[0].get<double>(), e[1].get<double>(), e[2].get<double>());
+      if (!(p.minCoeff() >= lo && p.maxCoeff() <= hi)) fail(key, "coordinates out of range");
+      out.push_back(p);
+    }
+  }
   /// Reports the first key present in the file but never read.
   void reject_unknown() const { walk(root_, ""); }
 
@@ -141,6 +165,16 @@ void BenchmarkConfig::validate() const {
   if (!(real_mass_scale > 0)) throw InputError("real.mass_scale must be > 0");
   if (!(real_inertia_scale > 0)) throw InputError("real.inertia_scale must be > 0");
   if (task.horizon < 1) throw InputError("task.horizon must be >= 1");
+  if (command_substeps < 1) throw InputError("simulation.command_substeps must be >= 1");
+  if (real_system == "hardware") {
+    hardware.validate();
+    if (std::abs(hardware.command_period - nominal.dt * command_substeps) > 1e-12)
+      throw InputError("hardware.command_period must equal simulation.dt × simulation.command_substeps "
+                       "(the policy's command period on f_A)");
+  }
+  for (int i = 0; i < 3; ++i)
+    if (task.test_waypoint_low[i] > task.test_waypoint_high[i])
+      throw InputError("task.test_waypoint_low must not exceed task.test_waypoint_high");
   for (int i = 0; i < 3; ++i)
     if (task.waypoint_low[i] > task.waypoint_high[i])
       throw InputError("task.waypoint_low must not exceed task.waypoint_high");
@@ -162,6 +196,7 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.integer("experiment.batch_size", c.trial.batch_size, 1, 10000);
   r.integer("experiment.test_waypoints", c.trial.test_references, 1, 100000);
   r.integer("experiment.max_consecutive_failures", c.trial.max_consecutive_failures, 1, 1000);
+  r.integer("experiment.rollouts_per_waypoint", c.trial.rollouts_per_reference, 1, 10000);
   int seed = 0;
   r.integer("experiment.seed", seed, 0, 1 << 30);
   c.seed = static_cast<std::uint64_t>(seed);
@@ -173,6 +208,32 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.vec3("nominal.inertia", c.nominal.body.inertia, 1e-12, 1e4);
   r.number("real.mass_scale", c.real_mass_scale, 1e-3, 1e3);
   r.number("real.inertia_scale", c.real_inertia_scale, 1e-3, 1e3);
+  r.choice("real.system", c.real_system, {"model", "hardware"});
+  auto& hw = c.hardware;
+  r.number("hardware.command_period", hw.command_period, 1e-6, 10.0);
+  r.number("hardware.controller_period", hw.controller_period, 1e-6, 10.0);
+  r.number("hardware.physics_period", hw.physics_period, 1e-6, 10.0);
+  r.boolean("hardware.motors", hw.motors);
+  r.number("hardware.max_motor_thrust", hw.max_motor_thrust, 1e-9, big);
+  r.number("hardware.arm_length", hw.arm_length, 1e-9, big);
+  r.number("hardware.yaw_torque_ratio", hw.yaw_torque_ratio, 1e-12, big);
+  r.number("hardware.motor_time_constant", hw.motor_time_constant, 0.0, big);
+  r.integer("hardware.latency_periods", hw.latency_periods, 0, 1000);
+  r.boolean("hardware.measurement_noise", hw.measurement_noise);
+  r.number("hardware.position_noise", hw.position_noise, 0.0, big);
+  r.number("hardware.attitude_noise", hw.attitude_noise, 0.0, big);
+  r.number("hardware.angular_rate_noise", hw.angular_rate_noise, 0.0, big);
+  r.boolean("hardware.estimate_velocity", hw.estimate_velocity);
+  r.number("hardware.velocity_filter", hw.velocity_filter, 1e-9, 1.0);
+  r.number("hardware.velocity_noise", hw.velocity_noise, 0.0, big);
+  r.number("hardware.extra_mass", hw.extra_mass, 0.0, big);
+  r.number("hardware.extra_inertia_scale", hw.extra_inertia_scale, 1e-9, big);
+  r.number("hardware.mass_scale", hw.mass_scale, 1e-9, big);
+  r.number("hardware.inertia_scale", hw.inertia_scale, 1e-9, big);
+  r.boolean("hardware.start_scatter", hw.start_scatter);
+  r.number("hardware.start_position_std", hw.start_position_std, 0.0, big);
+  r.number("hardware.start_velocity_std", hw.start_velocity_std, 0.0, big);
+  r.number("hardware.start_attitude_std", hw.start_attitude_std, 0.0, big);
 
   auto& ctl = c.nominal.controller;
   r.number("controller.mass", ctl.mass, 1e-6, 1e4);
@@ -187,6 +248,14 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.vec3("task.start_position", c.task.start_position, -big, big);
   r.vec3("task.waypoint_low", c.task.waypoint_low, -big, big);
   r.vec3("task.waypoint_high", c.task.waypoint_high, -big, big);
+  c.task.test_waypoint_low = c.task.waypoint_low;
+  c.task.test_waypoint_high = c.task.waypoint_high;
+  r.vec3("task.test_waypoint_low", c.task.test_waypoint_low, -big, big);
+  r.vec3("task.test_waypoint_high", c.task.test_waypoint_high, -big, big);
+  r.vec3_list("task.training_waypoints", c.task.training_waypoints, -big, big);
+  c.trial.training_references.clear();
+  for (const auto& p : c.task.training_waypoints)
+    c.trial.training_references.push_back(waypoint_reference(p));
   r.number("task.running_position_weight", c.task.running_position_weight, 0.0, big);
   r.number("task.terminal_position_weight", c.task.terminal_position_weight, 0.0, big);
   r.number("task.max_velocity", c.task.max_velocity, 1e-9, kInf, true);
@@ -275,12 +344,40 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                      {"batch_size", c.trial.batch_size},
                      {"test_waypoints", c.trial.test_references},
                      {"max_consecutive_failures", c.trial.max_consecutive_failures},
+                     {"rollouts_per_waypoint", c.trial.rollouts_per_reference},
                      {"seed", c.seed}};
   j["simulation"] = {{"dt", c.nominal.dt},
                      {"command_substeps", c.command_substeps},
                      {"gravity", c.nominal.body.gravity}};
   j["nominal"] = {{"mass", c.nominal.body.mass}, {"inertia", v3(c.nominal.body.inertia)}};
-  j["real"] = {{"mass_scale", c.real_mass_scale}, {"inertia_scale", c.real_inertia_scale}};
+  j["real"] = {{"system", c.real_system},
+               {"mass_scale", c.real_mass_scale},
+               {"inertia_scale", c.real_inertia_scale}};
+  const auto& hw = c.hardware;
+  j["hardware"] = {{"command_period", hw.command_period},
+                   {"controller_period", hw.controller_period},
+                   {"physics_period", hw.physics_period},
+                   {"motors", hw.motors},
+                   {"max_motor_thrust", hw.max_motor_thrust},
+                   {"arm_length", hw.arm_length},
+                   {"yaw_torque_ratio", hw.yaw_torque_ratio},
+                   {"motor_time_constant", hw.motor_time_constant},
+                   {"latency_periods", hw.latency_periods},
+                   {"measurement_noise", hw.measurement_noise},
+                   {"position_noise", hw.position_noise},
+                   {"attitude_noise", hw.attitude_noise},
+                   {"angular_rate_noise", hw.angular_rate_noise},
+                   {"estimate_velocity", hw.estimate_velocity},
+                   {"velocity_filter", hw.velocity_filter},
+                   {"velocity_noise", hw.velocity_noise},
+                   {"extra_mass", hw.extra_mass},
+                   {"extra_inertia_scale", hw.extra_inertia_scale},
+                   {"mass_scale", hw.mass_scale},
+                   {"inertia_scale", hw.inertia_scale},
+                   {"start_scatter", hw.start_scatter},
+                   {"start_position_std", hw.start_position_std},
+                   {"start_velocity_std", hw.start_velocity_std},
+                   {"start_attitude_std", hw.start_attitude_std}};
   j["controller"] = {{"mass", ctl.mass},
                      {"kv", v3(ctl.kv)},
                      {"kr", v3(ctl.kr)},
@@ -292,6 +389,13 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                {"start_position", v3(c.task.start_position)},
                {"waypoint_low", v3(c.task.waypoint_low)},
                {"waypoint_high", v3(c.task.waypoint_high)},
+               {"test_waypoint_low", v3(c.task.test_waypoint_low)},
+               {"test_waypoint_high", v3(c.task.test_waypoint_high)},
+               {"training_waypoints", [&] {
+                  nlohmann::json a = nlohmann::json::array();
+                  for (const auto& p : c.task.training_waypoints) a.push_back(v3(p));
+                  return a;
+                }()},
                {"running_position_weight", c.task.running_position_weight},
                {"terminal_position_weight", c.task.terminal_position_weight},
                {"max_velocity", num(c.task.max_velocity)},
@@ -352,7 +456,10 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   b.nominal = fa;
   b.real_model = fr;
   b.command_period = c.nominal.dt * c.command_substeps;
-  b.real = std::make_shared<ModelRealSystem>(b.real_model);
+  if (c.real_system == "hardware")
+    b.real = std::make_shared<HardwareLikeSystem>(c.nominal, c.hardware);
+  else
+    b.real = std::make_shared<ModelRealSystem>(b.real_model);
   std::vector<int> layers{layout::kStateDim + 3};
   layers.insert(layers.end(), c.hidden_layers.begin(), c.hidden_layers.end());
   layers.push_back(layout::kInputDim);
@@ -377,6 +484,8 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   t.validate(n, m);
   b.waypoints = std::make_shared<BoxReferenceSampler>(waypoint_reference(c.task.waypoint_low),
                                                       waypoint_reference(c.task.waypoint_high));
+  b.test_waypoints = std::make_shared<BoxReferenceSampler>(
+      waypoint_reference(c.task.test_waypoint_low), waypoint_reference(c.task.test_waypoint_high));
   return b;
 }
 

@@ -20,6 +20,11 @@ struct TrialSettings {
   /// the trial stops with a message; the checkpoint stays valid.
   int max_consecutive_failures = 6;
   int threads = 1;
+  /// Fixed training references (hardware protocol): when non-empty, every batch rolls out each
+  /// of them `rollouts_per_reference` times (batch_size must equal the product) instead of
+  /// sampling references.
+  std::vector<Vector> training_references;
+  int rollouts_per_reference = 1;
   void validate() const;
 };
 
@@ -70,9 +75,17 @@ class TrialRunner {
   void run(TrialState& state, const std::function<void(const TrialState&)>& on_checkpoint);
 
   /// Test evaluation of θ: fills test cost, terminal distance statistics and divergence count.
+  /// `seed_base` seeds the real system's random effects (episode_seed(seed_base, i) for
+  /// rollout i); deterministic systems ignore it.
   void evaluate(const Vector& theta, const std::vector<Vector>& references,
-                IterationMetrics& m, std::vector<Trajectory>* trajectories = nullptr) const;
-  std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs) const;
+                IterationMetrics& m, std::vector<Trajectory>* trajectories = nullptr,
+                std::uint64_t seed_base = 0) const;
+  std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs,
+                                   std::uint64_t seed_base = 0) const;
+
+  /// Seed bases of a trial's rollouts: training batch of update u (kind 0) and test evaluation
+  /// after u updates (kind 1). Derived from the trial seed only, so resumed runs draw the same.
+  static std::uint64_t rollout_seed_base(std::uint64_t trial_seed, int update, int kind);
 
  private:
   std::shared_ptr<const NominalModel> model_;

@@ -60,6 +60,12 @@ class RealSystem {
   virtual ~RealSystem() = default;
   virtual Trajectory rollout(const Policy& policy, const Vector& theta, const Vector& x0,
                              const Vector& ref, int horizon) const = 0;
+  /// A rollout whose random effects (noise, start scatter, …) are drawn from `seed`, so that
+  /// runs are reproducible and resumable. Deterministic systems ignore the seed.
+  virtual Trajectory rollout_seeded(const Policy& policy, const Vector& theta, const Vector& x0,
+                                    const Vector& ref, int horizon, std::uint64_t /*seed*/) const {
+    return rollout(policy, theta, x0, ref, horizon);
+  }
   /// Whether rollout() may be called from several threads at once.
   virtual bool concurrent_rollouts() const { return true; }
 };

@@ -8,6 +8,7 @@
 
 #include "hygipo/experiment.hpp"
 #include "hygipo/held_input_model.hpp"
+#include "hygipo/quadcopter/hardware_sim.hpp"
 #include "hygipo/mlp_policy.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/dynamics.hpp"
@@ -19,6 +20,10 @@ struct TaskConfig {
   Eigen::Vector3d start_position{0.0, 0.0, 0.1};       ///< hover start, m
   Eigen::Vector3d waypoint_low{0.0, 0.0, 0.1};         ///< waypoint box, m
   Eigen::Vector3d waypoint_high{1.0, 1.0, 1.1};
+  Eigen::Vector3d test_waypoint_low{0.0, 0.0, 0.1};    ///< test waypoint box (default: the same)
+  Eigen::Vector3d test_waypoint_high{1.0, 1.0, 1.1};
+  /// Fixed training waypoints (hardware protocol); empty: sampled from the waypoint box.
+  std::vector<Eigen::Vector3d> training_waypoints;
   double running_position_weight = 1.0;                ///< Q on p, 1/m²
   double terminal_position_weight = 1000.0;            ///< P on p, 1/m²
   double max_velocity = 1.5;                           ///< |v_i| bound, m/s (inf = none)
@@ -31,6 +36,9 @@ struct BenchmarkConfig {
   double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
   /// Simulation steps per policy command (zero-order hold); 1 = the policy runs at 1/dt.
   int command_substeps = 1;
+  /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem.
+  std::string real_system = "model";
+  HardwareSimSettings hardware;
   TaskConfig task;
   std::vector<int> hidden_layers{32, 32};
   LearnerSettings learner;
@@ -56,10 +64,11 @@ struct Benchmark {
   std::shared_ptr<const NominalModel> nominal;
   std::shared_ptr<const NominalModel> real_model;
   double command_period = 0;  ///< s, dt · command_substeps
-  std::shared_ptr<const ModelRealSystem> real;
+  std::shared_ptr<const RealSystem> real;
   std::shared_ptr<const MlpPolicy> policy;
   TaskSpec task;
-  std::shared_ptr<const BoxReferenceSampler> waypoints;
+  std::shared_ptr<const BoxReferenceSampler> waypoints;       ///< training waypoints
+  std::shared_ptr<const BoxReferenceSampler> test_waypoints;  ///< test waypoints
 };
 Benchmark make_benchmark(const BenchmarkConfig& c);
 
