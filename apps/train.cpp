@@ -102,7 +102,10 @@ json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkCo
   for (const auto& t : trials)
     if (!t.stop_reason.empty()) s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_reason}});
   s["wall_seconds_this_process"] = wall_seconds;
-  s["paper_reference"] = {{"final_terminal_distance_100_samples", {{"mean", 0.20}, {"std", 0.07}}}};
+  if (cfg.real_system == "hardware")
+    s["paper_reference"] = {{"hardware_terminal_distance", {{"mean", 0.12}}}};  // Sec. VI
+  else
+    s["paper_reference"] = {{"final_terminal_distance_100_samples", {{"mean", 0.20}, {"std", 0.07}}}};
   s["protocol"] = {{"updates_per_trial", cfg.trial.updates},
                    {"rollouts_per_update", cfg.trial.batch_size},
                    {"test_waypoints", cfg.trial.test_references}};

@@ -8,6 +8,7 @@ test_trajectories.png -- Fig. 3 style: the final policy of trial 0 on its first 
 Usage: plot_results.py RUN_DIR
 """
 import csv
+import json
 import glob
 import os
 import sys
@@ -35,10 +36,26 @@ def column(rows, key):
     return np.array(out)
 
 
+def summary_info(run_dir):
+    """(number of test waypoints, paper reference distance, its label) from summary.json."""
+    try:
+        with open(os.path.join(run_dir, "summary.json")) as f:
+            s = json.load(f)
+    except (OSError, ValueError):
+        return 50, 0.20, "paper, 100 samples (0.20 m)"
+    n = s.get("protocol", {}).get("test_waypoints", 50)
+    ref = s.get("paper_reference", {})
+    if "hardware_terminal_distance" in ref:
+        v = ref["hardware_terminal_distance"]["mean"]
+        return n, v, f"paper, hardware ({v:.2f} m)"
+    return n, 0.20, "paper, 100 samples (0.20 m)"
+
+
 def learning_curves(run_dir, trials):
+    n_test, ref_value, ref_label = summary_info(run_dir)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     specs = [("learning_cost", "learning cost J (batch, pre-update)", True),
-             ("test_cost", "test cost J (50 waypoints)", True),
+             ("test_cost", f"test cost J ({n_test} waypoints)", True),
              ("terminal_distance_mean", "test terminal distance [m]", True)]
     n = min(len(t) for t in trials)
     samples = column(trials[0][:n], "samples")
@@ -50,7 +67,7 @@ def learning_curves(run_dir, trials):
         ax.fill_between(samples[ok], (mean - std)[ok], (mean + std)[ok], color="C0", alpha=0.25,
                         label="± std")
         if key == "terminal_distance_mean":
-            ax.axhline(0.20, color="C3", ls="--", lw=1, label="paper, 100 samples (0.20 m)")
+            ax.axhline(ref_value, color="C3", ls="--", lw=1, label=ref_label)
         ax.set_xlabel("samples (real rollouts)")
         ax.set_ylabel(label)
         if log:
@@ -81,7 +98,7 @@ def test_trajectories(run_dir):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("trial 0, final policy: 15 test waypoints (dots), start (cross)")
+    ax.set_title(f"trial 0, final policy: {len(set(idx))} test waypoints (dots), start (cross)")
     fig.tight_layout()
     out = os.path.join(run_dir, "test_trajectories.png")
     fig.savefig(out, dpi=120)
