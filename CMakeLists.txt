@@ -27,7 +27,7 @@ endif()
 add_library(hygipo_core
   core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/blas.cpp core/src/learner.cpp
-  core/src/experiment.cpp)
+  core/src/experiment.cpp core/src/external_system.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
@@ -40,7 +40,7 @@ target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # The tool's commands as a library: the CLI and the Python module run the same code.
-add_library(hygipo_app apps/train.cpp apps/run_output.cpp apps/export.cpp)
+add_library(hygipo_app apps/train.cpp apps/run_output.cpp apps/export.cpp apps/serve.cpp)
 target_link_libraries(hygipo_app PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(hygipo_app PRIVATE
   HYGIPO_PYTHON="${HYGIPO_PYTHON}"
@@ -68,7 +68,7 @@ if(HYGIPO_BUILD_TESTS)
   add_executable(hygipo_tests
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
-    tests/test_export.cpp tests/test_hardware_sim.cpp)
+    tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"

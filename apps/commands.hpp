@@ -39,4 +39,10 @@ struct ExportOptions {
 /// Writes NAME.h and NAME.c evaluating the policy (see apps/export.cpp).
 int run_export(const ExportOptions& o);
 
+struct ServeOptions {
+  std::string config_path;
+};
+/// Serves the config's built-in real system over the hygipo-rollout protocol on stdin/stdout.
+int run_serve(const ServeOptions& o);
+
 }  // namespace hygipo::app

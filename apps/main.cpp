@@ -53,6 +53,11 @@ int main(int argc, char** argv) {
   e->add_option("--precision", ex.precision, "double or float (microcontrollers without an FPU for doubles)");
   e->add_flag("--force", ex.force, "Overwrite existing files");
 
+  ServeOptions sv;
+  auto* sub_serve = app.add_subcommand(
+      "serve", "Serve the built-in real system over the hygipo-rollout protocol (stdin/stdout)");
+  sub_serve->add_option("--config", sv.config_path, "Config file of the system (default: spec)");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -66,6 +71,7 @@ int main(int argc, char** argv) {
     if (*t) return run_train_entry(train);
     if (*r) return run_rollout(ro);
     if (*e) return run_export(ex);
+    if (*sub_serve) return run_serve(sv);
   } catch (const hygipo::InputError& e) {
     std::cerr << "hygipo: error: " << e.what() << "\n";
     return 2;

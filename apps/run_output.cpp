@@ -141,6 +141,7 @@ json trial_state_to_json(const TrialState& s) {
                             {"terminal_std", num(m.terminal_std)},
                             {"test_diverged", m.test_diverged},
                             {"batch_diverged", m.batch_diverged},
+                            {"batch_failed", m.batch_failed},
                             {"rollout_seconds", m.rollout_seconds},
                             {"test_seconds", m.test_seconds},
                             {"record", record_json(m.update_record)}});
@@ -180,6 +181,7 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
       m.terminal_std = to_num(h.at("terminal_std"));
       m.test_diverged = h.at("test_diverged");
       m.batch_diverged = h.at("batch_diverged");
+      m.batch_failed = h.value("batch_failed", 0);
       m.rollout_seconds = h.at("rollout_seconds");
       m.test_seconds = h.at("test_seconds");
       m.update_record = record_from(h.at("record"));
@@ -196,7 +198,7 @@ std::string metrics_csv(const TrialState& s) {
   std::ostringstream o;
   o << std::setprecision(10);
   o << "update,samples,learning_cost,test_cost,terminal_distance_mean,terminal_distance_std,"
-       "test_diverged,batch_diverged,trust_radius_used,trust_radius_next,step_norm_inf,accepted,"
+       "test_diverged,batch_diverged,batch_failed,trust_radius_used,trust_radius_next,step_norm_inf,accepted,"
        "reoptimizations,qp_status,qp_iterations,qp_active_rows,qp_active_bounds,measured_cost,predicted_cost,"
        "hybrid_cost,ratio,update_seconds,linearization_seconds,lifted_seconds,qp_build_seconds,"
        "qp_solve_seconds,check_seconds,rollout_seconds,test_seconds,event\n";
@@ -214,7 +216,7 @@ std::string metrics_csv(const TrialState& s) {
       if (c == ',' || c == '\n') c = ';';
     o << m.update << ',' << m.samples << ',' << (has ? f(m.learning_cost) : "") << ','
       << m.test_cost << ',' << m.terminal_mean << ',' << m.terminal_std << ',' << m.test_diverged
-      << ',' << m.batch_diverged << ',' << f(r.radius_used) << ',' << (has ? f(r.radius_next) : "")
+      << ',' << m.batch_diverged << ',' << m.batch_failed << ',' << f(r.radius_used) << ',' << (has ? f(r.radius_next) : "")
       << ',' << f(r.step_norm_inf) << ',' << (has ? (r.accepted ? "1" : "0") : "") << ','
       << (has ? std::to_string(r.reoptimizations) : "") << ',' << (has ? r.qp_status : "") << ','
       << (has ? std::to_string(r.qp_iterations) : "") << ','

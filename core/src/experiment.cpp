@@ -138,14 +138,22 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
                             usable;
     m.rollout_seconds = seconds_since(t0);
     double cost = 0;
+    std::string failures;
     for (auto& tr : batch) {
-      if (tr.is_finite()) {
+      if (!tr.failure.empty()) {
+        ++m.batch_failed;  // not delivered: dropped, and not a sign of a bad step
+        if (failures.empty()) failures = tr.failure;
+      } else if (tr.is_finite()) {
         cost += task_.cost(tr);
         usable.push_back(std::move(tr));
       } else {
         ++m.batch_diverged;
       }
     }
+    const std::string failure_note =
+        m.batch_failed > 0 ? std::to_string(m.batch_failed) + " rollout(s) not delivered by the real "
+                             "system (first: " + failures + "); "
+                           : "";
     m.learning_cost = usable.empty() ? std::numeric_limits<double>::infinity()
                                      : cost / static_cast<double>(usable.size());
     bool failed = false;
@@ -156,6 +164,10 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
       learner_.shrink_radius();
       m.update_record.event = std::to_string(m.batch_diverged) +
                               " batch rollout(s) diverged: last step undone, radius shrunk";
+      m.update_record.radius_next = learner_.radius();
+      failed = true;
+    } else if (usable.empty() && m.batch_diverged == 0) {
+      m.update_record.event = "no usable batch rollout: no update";
       m.update_record.radius_next = learner_.radius();
       failed = true;
     } else if (usable.empty()) {
@@ -173,6 +185,7 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
       failed = m.update_record.qp_status != "solved";
       if (m.update_record.accepted) s.previous_theta = before;
     }
+    m.update_record.event = failure_note + m.update_record.event;
     s.consecutive_failures = failed ? s.consecutive_failures + 1 : 0;
     evaluate(s.theta, s.test_references, m, nullptr, rollout_seed_base(s.seed, m.update, 1));
     s.completed_updates += 1;

@@ -116,9 +116,12 @@ void MlpPolicy::jacobians(const Eigen::Ref<const Vector>& x, const Eigen::Ref<co
 }
 
 PolicyFile read_policy_file(const std::string& path) {
-  const nlohmann::json j = read_json_file(path, "policy file");
+  return policy_from_json(read_json_file(path, "policy file"), "policy file " + path);
+}
+
+PolicyFile policy_from_json(const nlohmann::json& j, const std::string& source) {
   auto fail = [&](const std::string& what) {
-    throw InputError("policy file " + path + ": " + what +
+    throw InputError(source + ": " + what +
                      " (expected {\"format\": \"hygipo-policy\", \"version\": 1, \"layers\": "
                      "[21, 32, 32, 3], \"activation\": \"tanh\", \"theta\": [...]})");
   };
@@ -159,7 +162,7 @@ PolicyFile read_policy_file(const std::string& path) {
   return pf;
 }
 
-void write_policy_file(const std::string& path, const MlpPolicy& policy, const Vector& theta) {
+nlohmann::json policy_to_json(const MlpPolicy& policy, const Vector& theta) {
   nlohmann::json j;
   j["format"] = "hygipo-policy";
   j["version"] = 1;
@@ -167,7 +170,11 @@ void write_policy_file(const std::string& path, const MlpPolicy& policy, const V
   j["activation"] = "tanh";
   j["reference_inputs"] = policy.reference_inputs();
   j["theta"] = std::vector<double>(theta.data(), theta.data() + theta.size());
-  write_text_file_atomic(path, j.dump() + "\n");
+  return j;
+}
+
+void write_policy_file(const std::string& path, const MlpPolicy& policy, const Vector& theta) {
+  write_text_file_atomic(path, policy_to_json(policy, theta).dump() + "\n");
 }
 
 }  // namespace hygipo

@@ -1,5 +1,7 @@
 #include "hygipo/quadcopter/benchmark.hpp"
 
+#include "hygipo/external_system.hpp"
+
 #include <cmath>
 #include <limits>
 #include <set>
@@ -105,6 +107,16 @@ class Reader {
       fail(key, "\"" + x + "\" is not one of " + list);
     out = x;
   }
+  void string_list(const std::string& key, std::vector<std::string>& out) {
+    const auto* v = find(key);
+    if (!v) return;
+    if (!v->is_array()) fail(key, "must be an array of strings (the command and its arguments)");
+    out.clear();
+    for (const auto& e : *v) {
+      if (!e.is_string()) fail(key, "must be an array of strings (the command and its arguments)");
+      out.push_back(e.get<std::string>());
+    }
+  }
   void vec3_list(const std::string& key, std::vector<Eigen::Vector3d>& out, double lo, double hi) {
     const auto* v = find(key);
     if (!v) return;
@@ -166,6 +178,9 @@ void BenchmarkConfig::validate() const {
   if (!(real_inertia_scale > 0)) throw InputError("real.inertia_scale must be > 0");
   if (task.horizon < 1) throw InputError("task.horizon must be >= 1");
   if (command_substeps < 1) throw InputError("simulation.command_substeps must be >= 1");
+  if (real_system == "external" && external_command.empty())
+    throw InputError("real.command must give the process to run for real.system \"external\", "
+                     "e.g. [\"build/hygipo\", \"serve\", \"--config\", \"configs/paper_sim.json\"]");
   if (real_system == "hardware") {
     hardware.validate();
     if (std::abs(hardware.command_period - nominal.dt * command_substeps) > 1e-12)
@@ -208,7 +223,9 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.vec3("nominal.inertia", c.nominal.body.inertia, 1e-12, 1e4);
   r.number("real.mass_scale", c.real_mass_scale, 1e-3, 1e3);
   r.number("real.inertia_scale", c.real_inertia_scale, 1e-3, 1e3);
-  r.choice("real.system", c.real_system, {"model", "hardware"});
+  r.choice("real.system", c.real_system, {"model", "hardware", "external"});
+  r.string_list("real.command", c.external_command);
+  r.number("real.timeout_seconds", c.external_timeout, 1e-3, 1e9);
   auto& hw = c.hardware;
   r.number("hardware.command_period", hw.command_period, 1e-6, 10.0);
   r.number("hardware.controller_period", hw.controller_period, 1e-6, 10.0);
@@ -351,6 +368,8 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                      {"gravity", c.nominal.body.gravity}};
   j["nominal"] = {{"mass", c.nominal.body.mass}, {"inertia", v3(c.nominal.body.inertia)}};
   j["real"] = {{"system", c.real_system},
+               {"command", c.external_command},
+               {"timeout_seconds", c.external_timeout},
                {"mass_scale", c.real_mass_scale},
                {"inertia_scale", c.real_inertia_scale}};
   const auto& hw = c.hardware;
@@ -456,15 +475,22 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   b.nominal = fa;
   b.real_model = fr;
   b.command_period = c.nominal.dt * c.command_substeps;
-  if (c.real_system == "hardware")
-    b.real = std::make_shared<HardwareLikeSystem>(c.nominal, c.hardware);
-  else
-    b.real = std::make_shared<ModelRealSystem>(b.real_model);
   std::vector<int> layers{layout::kStateDim + 3};
   layers.insert(layers.end(), c.hidden_layers.begin(), c.hidden_layers.end());
   layers.push_back(layout::kInputDim);
   b.policy = std::make_shared<MlpPolicy>(layers, layout::kStateDim, layout::kStateDim,
                                          std::vector<int>{0, 1, 2});
+  if (c.real_system == "hardware") {
+    b.real = std::make_shared<HardwareLikeSystem>(c.nominal, c.hardware);
+  } else if (c.real_system == "external") {
+    std::shared_ptr<const MlpPolicy> policy = b.policy;
+    b.real = std::make_shared<ExternalSystem>(
+        c.external_command, c.external_timeout,
+        [policy](const Vector& theta) { return policy_to_json(*policy, theta); },
+        layout::kStateDim, layout::kInputDim);
+  } else {
+    b.real = std::make_shared<ModelRealSystem>(b.real_model);
+  }
   const int n = layout::kStateDim, m = layout::kInputDim;
   TaskSpec& t = b.task;
   t.horizon = c.task.horizon;

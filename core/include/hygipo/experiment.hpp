@@ -37,6 +37,7 @@ struct IterationMetrics {
   double terminal_mean = 0, terminal_std = 0;  ///< terminal distance over the test references
   int test_diverged = 0;            ///< test rollouts that diverged (excluded from the means)
   int batch_diverged = 0;           ///< batch rollouts that diverged
+  int batch_failed = 0;             ///< batch rollouts the real system could not deliver
   UpdateRecord update_record;       ///< empty at update 0
   double rollout_seconds = 0;       ///< wall time of the batch rollouts
   double test_seconds = 0;

@@ -3,6 +3,7 @@
 // initialization is nn.Linear's, every weight and bias ~ U(−1/√fan_in, 1/√fan_in).
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -51,6 +52,9 @@ struct PolicyFile {
   Vector theta;
 };
 PolicyFile read_policy_file(const std::string& path);
+/// The hygipo-policy JSON document (docs/formats.md); `source` names it in error messages.
+PolicyFile policy_from_json(const nlohmann::json& j, const std::string& source);
+nlohmann::json policy_to_json(const MlpPolicy& policy, const Vector& theta);
 void write_policy_file(const std::string& path, const MlpPolicy& policy, const Vector& theta);
 
 }  // namespace hygipo

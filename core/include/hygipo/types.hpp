@@ -25,6 +25,9 @@ struct Trajectory {
   Matrix states;
   Matrix inputs;
   Vector reference;
+  /// Non-empty when the real system could not deliver this rollout (an external process that
+  /// crashed, hung or answered garbage): the trajectory is not used, and it is not a divergence.
+  std::string failure;
 
   Index horizon() const { return inputs.cols(); }
   /// True when every state and input entry is finite.

@@ -36,8 +36,11 @@ struct BenchmarkConfig {
   double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
   /// Simulation steps per policy command (zero-order hold); 1 = the policy runs at 1/dt.
   int command_substeps = 1;
-  /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem.
+  /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem;
+  /// "external": another process over the hygipo-rollout protocol (docs/protocol.md).
   std::string real_system = "model";
+  std::vector<std::string> external_command;  ///< argv of the external process
+  double external_timeout = 60.0;             ///< s, longest wait for one rollout
   HardwareSimSettings hardware;
   TaskConfig task;
   std::vector<int> hidden_layers{32, 32};

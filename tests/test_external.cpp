@@ -1,0 +1,103 @@
+// The external real-system protocol: training through `hygipo serve` equals training
+// in-process; a process that crashes, hangs, answers garbage, the wrong id or an error costs
+// only the affected rollouts (logged, not used), the run completes and its checkpoint resumes.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace {
+namespace fs = std::filesystem;
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+struct TrainResult {
+  int rc;
+  std::string err;
+};
+
+class ExternalTest : public ::testing::Test {
+ protected:
+  fs::path dir = fs::temp_directory_path() / ("hygipo_ext_" + std::to_string(::getpid()));
+  const std::string bin = HYGIPO_BINARY;
+  const std::string config = std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_sim.json";
+  void SetUp() override { fs::create_directories(dir); }
+  void TearDown() override { fs::remove_all(dir); }
+
+  /// hygipo train, small protocol (1 trial, 2 updates, 4 test waypoints = requests 1–4, 9–12,
+  /// 17–20; batch rollouts = 5–8, 13–16), optionally through a (faulty) external process.
+  TrainResult train(const std::string& out, const std::string& command_json, const std::string& extra = "") {
+    std::string cmd = bin + " train --config " + config + " --out " + (dir / out).string() +
+                      " --trials 1 --updates 2 --set experiment.test_waypoints=4 --quiet --no-plots"
+                      " --threads 2 " + extra;
+    if (!command_json.empty())
+      cmd += " --set real.system='\"external\"' --set 'real.command=" + command_json + "'";
+    const fs::path errf = dir / (out + ".err");
+    const int rc = std::system((cmd + " 2> " + errf.string()).c_str());
+    return {WEXITSTATUS(rc), slurp(errf)};
+  }
+  std::string serve_json() const {
+    return "[\"" + bin + "\",\"serve\",\"--config\",\"" + config + "\"]";
+  }
+  std::string faulty_json(const std::string& mode, const std::string& ids) const {
+    return "[\"/usr/bin/python3\",\"" + std::string(HYGIPO_SOURCE_DIR) + "/tests/fault_server.py\",\"" +
+           mode + "\",\"" + ids + "\",\"--\",\"" + bin + "\",\"serve\",\"--config\",\"" + config + "\"]";
+  }
+};
+
+TEST_F(ExternalTest, TrainingThroughServeEqualsInProcess) {
+  ASSERT_EQ(train("a", "").rc, 0);
+  ASSERT_EQ(train("b", serve_json()).rc, 0);
+  EXPECT_EQ(slurp(dir / "a/trial_0/final_policy.json"), slurp(dir / "b/trial_0/final_policy.json"));
+  EXPECT_EQ(slurp(dir / "a/trial_0/test_trajectories.csv"),
+            slurp(dir / "b/trial_0/test_trajectories.csv"));
+}
+
+class FaultyProcess : public ExternalTest, public ::testing::WithParamInterface<std::string> {};
+
+TEST_P(FaultyProcess, CostsOnlyTheAffectedRolloutsAndTheRunCompletes) {
+  const std::string mode = GetParam();
+  const TrainResult r = train("f", faulty_json(mode, "6,10"), "--set real.timeout_seconds=2");
+  EXPECT_EQ(r.rc, 0) << r.err;
+  EXPECT_NE(r.err.find("not used"), std::string::npos) << r.err;
+  const std::string metrics = slurp(dir / "f/trial_0/metrics.csv");
+  std::istringstream lines(metrics);
+  std::string header, row0, row1;
+  std::getline(lines, header);
+  std::getline(lines, row0);
+  std::getline(lines, row1);
+  EXPECT_NE(header.find("batch_failed"), std::string::npos);
+  EXPECT_NE(row1.find("not delivered"), std::string::npos) << row1;  // update 1: request 6
+  EXPECT_TRUE(fs::exists(dir / "f/trial_0/final_policy.json"));
+  EXPECT_TRUE(fs::exists(dir / "f/summary.json"));
+}
+
+INSTANTIATE_TEST_SUITE_P(Modes, FaultyProcess,
+                         ::testing::Values("crash", "hang", "garbage", "wrong_id", "error"));
+
+TEST_F(ExternalTest, PersistentFailureStopsCleanlyAndResumes) {
+  const TrainResult r = train("s", faulty_json("always_crash", ""),
+                      "--set experiment.max_consecutive_failures=2");
+  EXPECT_EQ(r.rc, 0) << r.err;
+  EXPECT_NE(r.err.find("stopped after 2 consecutive"), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::exists(dir / "s/trial_0/checkpoint.json"));
+  const int rc = std::system((bin + " train --resume " + (dir / "s").string() +
+                              " --quiet --no-plots 2> " + (dir / "resume.err").string())
+                                 .c_str());
+  EXPECT_EQ(WEXITSTATUS(rc), 0) << slurp(dir / "resume.err");
+}
+
+TEST_F(ExternalTest, MissingCommandIsAConfigError) {
+  const TrainResult r = train("m", "", "--set real.system='\"external\"'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("real.command"), std::string::npos) << r.err;
+}
+
+}  // namespace
