@@ -82,6 +82,11 @@ if(HYGIPO_BUILD_TESTS)
     set_tests_properties(python_tests PROPERTIES
       ENVIRONMENT "HYGIPO_BINARY=$<TARGET_FILE:hygipo>;PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/python;OMP_NUM_THREADS=1"
       TIMEOUT 900)
+    add_test(NAME bridge_tests
+      COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/bridge/tests)
+    set_tests_properties(bridge_tests PROPERTIES
+      ENVIRONMENT "PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/python:${CMAKE_CURRENT_SOURCE_DIR}/bridge;OMP_NUM_THREADS=1"
+      TIMEOUT 300)
   endif()
 endif()
 
