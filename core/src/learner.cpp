@@ -16,7 +16,6 @@ double seconds_since(Clock::time_point t0) {
 }
 }  // namespace
 
-
 void TrustRegionSettings::validate() const {
   auto bad = [](const std::string& m) { throw InputError("trust_region." + m); };
   if (!(initial_radius > 0)) bad("initial_radius must be > 0 (e.g. 0.02)");
