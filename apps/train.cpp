@@ -124,7 +124,9 @@ void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
   // Fig. 3 style: the final policy on the first 15 test waypoints.
   const size_t shown = std::min<size_t>(15, s.test_references.size());
   std::vector<Vector> refs(s.test_references.begin(), s.test_references.begin() + static_cast<long>(shown));
-  const std::vector<Trajectory> trajs = runner.rollouts(s.theta, refs);
+  // The rollouts of the last test evaluation (same seeds), so the plot shows what was scored.
+  const std::vector<Trajectory> trajs = runner.rollouts(
+      s.theta, refs, TrialRunner::rollout_seed_base(s.seed, s.completed_updates, 1));
   std::string csv = trajectory_header(true);
   const double dt = bench.command_period;
   for (size_t i = 0; i < trajs.size(); ++i)

@@ -89,4 +89,26 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   fs::remove_all(base);
 }
 
+// The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
+// from the trial seed, the update and the rollout index: an interrupted run resumes bitwise.
+TEST(QuadLearning, HardwareProtocolResumesBitwise) {
+  const fs::path base = fs::temp_directory_path() / ("hygipo_hw_resume_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const std::string common =
+      "--config " + std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_hardware.json --threads 2 "
+      "--no-plots --quiet --trials 1 --updates 3 --set experiment.test_waypoints=2 "
+      "--set experiment.batch_size=4 --set experiment.rollouts_per_waypoint=2 "
+      "--set 'task.training_waypoints=[[0.3,0.8,1.3],[0.8,0.3,0.8]]'";
+  ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
+  ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
+  ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
+  EXPECT_EQ(slurp(base / "full/trial_0/final_policy.json"), slurp(base / "cut/trial_0/final_policy.json"));
+  EXPECT_EQ(metrics_without_timings(base / "full/trial_0/metrics.csv"),
+            metrics_without_timings(base / "cut/trial_0/metrics.csv"));
+  EXPECT_EQ(slurp(base / "full/trial_0/test_trajectories.csv"),
+            slurp(base / "cut/trial_0/test_trajectories.csv"));
+  fs::remove_all(base);
+}
+
 }  // namespace
