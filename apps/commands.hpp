@@ -1,6 +1,7 @@
 // The tool's subcommands.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,7 @@ int run_train_entry(const TrainOptions& o);
 struct RolloutOptions {
   std::string policy_path, out_path, config_path, system = "real";
   std::vector<double> waypoint;
+  std::uint64_t seed = 0;  ///< seed of the real system's random effects (hardware-like simulator)
   bool force = false;
 };
 int run_rollout(const RolloutOptions& o);

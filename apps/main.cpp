@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
   r->add_option("--out", ro.out_path, "Output CSV file")->required();
   r->add_option("--config", ro.config_path, "Config file for the system parameters (default: spec)");
   r->add_flag("--force", ro.force, "Overwrite an existing output file");
+  r->add_option("--seed", ro.seed, "Seed of the real system's random effects (default 0)");
 
   ExportOptions ex;
   auto* e = app.add_subcommand("export", "Write a policy as dependency-free C source");

@@ -20,6 +20,16 @@ using nlohmann::json;
 
 namespace {
 
+/// The physical part of a trajectory (the learner's states may carry extra entries, e.g. the
+/// pending command of DelayedCommandModel).
+Trajectory physical_part(const Trajectory& t, int n) {
+  if (t.states.rows() == n) return t;
+  Trajectory p = t;
+  p.states = t.states.topRows(n);
+  p.reference = t.reference.head(n);
+  return p;
+}
+
 const std::vector<std::string>& state_names() {
   static const std::vector<std::string> names{"px",  "py",  "pz",  "r00", "r01", "r02",
                                               "r10", "r11", "r12", "r20", "r21", "r22",
@@ -129,9 +139,11 @@ void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
       s.theta, refs, TrialRunner::rollout_seed_base(s.seed, s.completed_updates, 1));
   std::string csv = trajectory_header(true);
   const double dt = bench.command_period;
-  for (size_t i = 0; i < trajs.size(); ++i)
-    csv += trajectory_csv(trajs[i], policy_outputs(*bench.policy, s.theta, trajs[i]), dt,
-                          true, static_cast<int>(i));
+  for (size_t i = 0; i < trajs.size(); ++i) {
+    const Trajectory tr = physical_part(trajs[i], bench.physical_state_dim);
+    csv += trajectory_csv(tr, policy_outputs(*bench.policy, s.theta, tr), dt, true,
+                          static_cast<int>(i));
+  }
   write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
 }
 
@@ -204,7 +216,7 @@ int run_train(const TrainOptions& o) {
   set_blas_threads(cfg.trial.threads);
 
   const quad::Benchmark bench = quad::make_benchmark(cfg);
-  TrialRunner runner(bench.nominal, bench.policy, bench.real, bench.task, bench.waypoints,
+  TrialRunner runner(bench.nominal, bench.learner_policy, bench.real, bench.task, bench.waypoints,
                      cfg.learner, cfg.trial);
   std::vector<TrialState> states;
   int updates_this_process = 0;
@@ -220,7 +232,7 @@ int run_train(const TrainOptions& o) {
                               *bench.test_waypoints, cfg.trial.test_references);
     }
     if (!s.finished) {
-      TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,
+      TrialRunner trial_runner(bench.nominal, bench.learner_policy, bench.real, bench.task,
                                bench.waypoints, cfg.learner, cfg.trial);
       trial_runner.run(s, [&](const TrialState& st) {
         write_text_file_atomic(ckpt.string(), trial_state_to_json(st).dump() + "\n");
@@ -288,11 +300,18 @@ int run_rollout(const RolloutOptions& o) {
     throw InputError("policy file " + o.policy_path + ": reference_inputs must be [0, 1, 2]");
   const Eigen::Vector3d p(o.waypoint[0], o.waypoint[1], o.waypoint[2]);
   const Vector ref = quad::waypoint_reference(p);
-  const NominalModel& model = o.system == "real" ? *bench.real_model : *bench.nominal;
-  std::shared_ptr<const NominalModel> shared(std::shared_ptr<const NominalModel>{}, &model);
-  ModelRealSystem system(shared);
-  const Trajectory tr = system.rollout(*bench.policy, pf.theta, bench.task.initial_state, ref,
-                                       bench.task.horizon);
+  // real: the config's real system (plain model, hardware-like simulator or external process);
+  // nominal: f_A at the command rate.
+  const Vector x0 = bench.task.initial_state.head(bench.physical_state_dim);
+  const Trajectory tr =
+      o.system == "real"
+          ? physical_part(bench.real->rollout_seeded(*bench.learner_policy, pf.theta,
+                                                     bench.task.initial_state, ref,
+                                                     bench.task.horizon, o.seed),
+                          bench.physical_state_dim)
+          : ModelRealSystem(bench.nominal_plain)
+                .rollout(*bench.policy, pf.theta, x0, ref, bench.task.horizon);
+  if (!tr.failure.empty()) throw std::runtime_error("the real system failed: " + tr.failure);
   const std::string csv =
       trajectory_header(false) +
       trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),

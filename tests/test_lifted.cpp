@@ -2,6 +2,8 @@
 // the model itself; the error must be second order in the perturbation.
 #include <gtest/gtest.h>
 
+#include "finite_difference.hpp"
+
 #include "double_integrator.hpp"
 #include "hygipo/lifted.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
@@ -108,6 +110,43 @@ TEST(LiftedSensitivities, CommandRateModelPredictsThetaAndStartStateTerms) {
                       Vector::Zero(18), 4e-4);
   expect_second_order(*b.nominal, *b.policy, theta, b.task.initial_state, ref, 100,
                       Vector::Zero(b.policy->num_params()), dx0, 1e-2);
+}
+
+// f_A with the one-period command delay (state augmented by the pending command).
+TEST(LiftedSensitivities, DelayedCommandModelPredicts) {
+  quad::BenchmarkConfig cfg;
+  cfg.command_substeps = 4;
+  cfg.model_command_delay = true;
+  cfg.task.horizon = 100;
+  cfg.task.start_position = {0.0, 0.0, 0.5};
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  ASSERT_EQ(b.nominal->state_dim(), 21);
+  ASSERT_EQ(b.learner_policy->state_dim(), 21);
+  Rng rng(4, 0);
+  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
+  Vector dtheta(b.policy->num_params());
+  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
+  Vector ref = Vector::Zero(21);
+  ref.head(18) = quad::waypoint_reference({0.5, 0.7, 0.8});
+  expect_second_order(*b.nominal, *b.learner_policy, theta, b.task.initial_state, ref, 100,
+                      dtheta, Vector::Zero(21), 4e-4);
+  // The model's Jacobians against central differences at a random augmented state.
+  Vector z = b.task.initial_state, u(3), zn(21);
+  for (int i = 0; i < 21; ++i) z[i] += rng.uniform(-0.2, 0.2);
+  for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1, 1);
+  Matrix A(21, 21), B(21, 3);
+  b.nominal->linearize(z, u, zn, A, B);
+  const Matrix fd_z = test_support::central_difference(
+      [&](const Vector& zs, Vector& out) { b.nominal->step(zs, u, out); }, z, 21);
+  const Matrix fd_u = test_support::central_difference(
+      [&](const Vector& us, Vector& out) { b.nominal->step(z, us, out); }, u, 21);
+  EXPECT_LT((fd_z - A).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + A.lpNorm<Eigen::Infinity>()));
+  EXPECT_LT((fd_u - B).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.lpNorm<Eigen::Infinity>()));
+  // Measured trajectories carry their previous command.
+  const Trajectory tr = b.real->rollout(*b.learner_policy, theta, b.task.initial_state, ref, 20);
+  ASSERT_EQ(tr.states.rows(), 21);
+  EXPECT_EQ(tr.states.col(0).tail(3), Eigen::Vector3d::Zero());
+  for (int t = 1; t <= 20; ++t) EXPECT_EQ(Vector(tr.states.col(t).tail(3)), Vector(tr.inputs.col(t - 1)));
 }
 
 TEST(LiftedSensitivities, GenericSystemPredictionIsSecondOrderAccurate) {

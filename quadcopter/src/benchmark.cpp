@@ -218,6 +218,7 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
 
   r.number("simulation.dt", c.nominal.dt, 1e-6, 1.0);
   r.integer("simulation.command_substeps", c.command_substeps, 1, 10000);
+  r.boolean("simulation.model_command_delay", c.model_command_delay);
   r.number("simulation.gravity", c.nominal.body.gravity, 0.0, 100.0);
   r.number("nominal.mass", c.nominal.body.mass, 1e-6, 1e4);
   r.vec3("nominal.inertia", c.nominal.body.inertia, 1e-12, 1e4);
@@ -365,6 +366,7 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                      {"seed", c.seed}};
   j["simulation"] = {{"dt", c.nominal.dt},
                      {"command_substeps", c.command_substeps},
+                     {"model_command_delay", c.model_command_delay},
                      {"gravity", c.nominal.body.gravity}};
   j["nominal"] = {{"mass", c.nominal.body.mass}, {"inertia", v3(c.nominal.body.inertia)}};
   j["real"] = {{"system", c.real_system},
@@ -473,6 +475,7 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
     fr = std::make_shared<HeldInputModel>(fr, c.command_substeps);
   }
   b.nominal = fa;
+  b.nominal_plain = fa;
   b.real_model = fr;
   b.command_period = c.nominal.dt * c.command_substeps;
   std::vector<int> layers{layout::kStateDim + 3};
@@ -508,6 +511,25 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   t.input_lower = Vector::Constant(m, -kInf);
   t.input_upper = Vector::Constant(m, kInf);
   t.validate(n, m);
+  b.learner_policy = b.policy;
+  if (c.model_command_delay) {
+    // Learn on z = [x, u_prev]: f_A with the one-period command delay, the policy on x, the
+    // measured trajectories augmented by their previous commands; the task pads with zeros.
+    b.nominal = std::make_shared<DelayedCommandModel>(b.nominal);
+    b.learner_policy = std::make_shared<StatePrefixPolicy>(b.policy, m);
+    b.real = std::make_shared<DelayedCommandSystem>(b.real, b.policy, n, m);
+    auto pad = [&](Vector& v, double value) {
+      Vector w = Vector::Constant(n + m, value);
+      w.head(n) = v;
+      v = w;
+    };
+    pad(t.initial_state, 0.0);
+    pad(t.running_weight, 0.0);
+    pad(t.terminal_weight, 0.0);
+    pad(t.state_lower, -kInf);
+    pad(t.state_upper, kInf);
+    t.validate(n + m, m);
+  }
   b.waypoints = std::make_shared<BoxReferenceSampler>(waypoint_reference(c.task.waypoint_low),
                                                       waypoint_reference(c.task.waypoint_high));
   b.test_waypoints = std::make_shared<BoxReferenceSampler>(

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "hygipo/experiment.hpp"
+#include "hygipo/delayed_command.hpp"
 #include "hygipo/held_input_model.hpp"
 #include "hygipo/quadcopter/hardware_sim.hpp"
 #include "hygipo/mlp_policy.hpp"
@@ -36,6 +37,9 @@ struct BenchmarkConfig {
   double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
   /// Simulation steps per policy command (zero-order hold); 1 = the policy runs at 1/dt.
   int command_substeps = 1;
+  /// Model a one-command-period latency in f_A (state augmented by the pending command,
+  /// DelayedCommandModel); the learner then works on 21-dimensional states.
+  bool model_command_delay = false;
   /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem;
   /// "external": another process over the hygipo-rollout protocol (docs/protocol.md).
   std::string real_system = "model";
@@ -66,9 +70,16 @@ struct Benchmark {
   /// `command_substeps` steps with the command held (HeldInputModel) when that is > 1.
   std::shared_ptr<const NominalModel> nominal;
   std::shared_ptr<const NominalModel> real_model;
+  /// f_A at the command rate on the physical state (equal to `nominal` unless the command
+  /// delay is modelled).
+  std::shared_ptr<const NominalModel> nominal_plain;
   double command_period = 0;  ///< s, dt · command_substeps
   std::shared_ptr<const RealSystem> real;
   std::shared_ptr<const MlpPolicy> policy;
+  /// The policy as the learner and trainer use it: `policy` itself, or the policy on the
+  /// augmented state when model_command_delay is on.
+  std::shared_ptr<const Policy> learner_policy;
+  int physical_state_dim = layout::kStateDim;  ///< 18: the leading entries of every state
   TaskSpec task;
   std::shared_ptr<const BoxReferenceSampler> waypoints;       ///< training waypoints
   std::shared_ptr<const BoxReferenceSampler> test_waypoints;  ///< test waypoints
