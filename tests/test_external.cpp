@@ -64,7 +64,7 @@ class FaultyProcess : public ExternalTest, public ::testing::WithParamInterface<
 
 TEST_P(FaultyProcess, CostsOnlyTheAffectedRolloutsAndTheRunCompletes) {
   const std::string mode = GetParam();
-  const TrainResult r = train("f", faulty_json(mode, "6,10"), "--set real.timeout_seconds=2");
+  const TrainResult r = train("f", faulty_json(mode, "6,10"), "--set real.timeout_seconds=5");
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_NE(r.err.find("not used"), std::string::npos) << r.err;
   const std::string metrics = slurp(dir / "f/trial_0/metrics.csv");
