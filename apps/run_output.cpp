@@ -63,6 +63,7 @@ json record_json(const UpdateRecord& r) {
           {"measured_cost", num(r.measured_cost)},
           {"predicted_cost", num(r.predicted_cost)},
           {"hybrid_cost", num(r.hybrid_cost)},
+          {"hybrid_start_cost", num(r.hybrid_start_cost)},
           {"ratio", num(r.ratio)},
           {"event", r.event},
           {"linearization_seconds", r.linearization_seconds},
@@ -86,6 +87,8 @@ UpdateRecord record_from(const json& j) {
   r.measured_cost = to_num(j.at("measured_cost"));
   r.predicted_cost = to_num(j.at("predicted_cost"));
   r.hybrid_cost = to_num(j.at("hybrid_cost"));
+  // Absent in checkpoints written before the field existed.
+  r.hybrid_start_cost = j.contains("hybrid_start_cost") ? to_num(j.at("hybrid_start_cost")) : 0.0;
   r.ratio = to_num(j.at("ratio"));
   r.event = j.at("event");
   r.linearization_seconds = j.at("linearization_seconds");
@@ -200,7 +203,7 @@ std::string metrics_csv(const TrialState& s) {
   o << "update,samples,learning_cost,test_cost,terminal_distance_mean,terminal_distance_std,"
        "test_diverged,batch_diverged,batch_failed,trust_radius_used,trust_radius_next,step_norm_inf,accepted,"
        "reoptimizations,qp_status,qp_iterations,qp_active_rows,qp_active_bounds,measured_cost,predicted_cost,"
-       "hybrid_cost,ratio,update_seconds,linearization_seconds,lifted_seconds,qp_build_seconds,"
+       "hybrid_cost,hybrid_start_cost,ratio,update_seconds,linearization_seconds,lifted_seconds,qp_build_seconds,"
        "qp_solve_seconds,check_seconds,rollout_seconds,test_seconds,event\n";
   for (const auto& m : s.history) {
     const auto& r = m.update_record;
@@ -222,7 +225,8 @@ std::string metrics_csv(const TrialState& s) {
       << (has ? std::to_string(r.qp_iterations) : "") << ','
       << (has ? std::to_string(r.qp_active_rows) : "") << ','
       << (has ? std::to_string(r.qp_active_bounds) : "") << ',' << f(r.measured_cost) << ','
-      << f(r.predicted_cost) << ',' << f(r.hybrid_cost) << ',' << f(r.ratio) << ','
+      << f(r.predicted_cost) << ',' << f(r.hybrid_cost) << ',' << f(r.hybrid_start_cost) << ','
+      << f(r.ratio) << ','
       << f(r.total_seconds) << ',' << f(r.linearization_seconds) << ',' << f(r.lifted_seconds)
       << ',' << f(r.qp_build_seconds) << ',' << f(r.qp_solve_seconds) << ','
       << f(r.check_seconds) << ',' << f(m.rollout_seconds) << ',' << m.test_seconds << ','

@@ -20,8 +20,8 @@ using nlohmann::json;
 
 namespace {
 
-/// The physical part of a trajectory (the learner's states may carry extra entries, e.g. the
-/// pending command of DelayedCommandModel).
+/// The physical part of a trajectory (the learner's states may carry extra entries: the
+/// lagged wrench of LaggedWrenchDynamics, the pending command of DelayedCommandModel).
 Trajectory physical_part(const Trajectory& t, int n) {
   if (t.states.rows() == n) return t;
   Trajectory p = t;
@@ -301,16 +301,18 @@ int run_rollout(const RolloutOptions& o) {
   const Eigen::Vector3d p(o.waypoint[0], o.waypoint[1], o.waypoint[2]);
   const Vector ref = quad::waypoint_reference(p);
   // real: the config's real system (plain model, hardware-like simulator or external process);
-  // nominal: f_A at the command rate.
-  const Vector x0 = bench.task.initial_state.head(bench.physical_state_dim);
+  // nominal: f_A at the command rate (with the motor lag and command delay it models).
   const Trajectory tr =
       o.system == "real"
           ? physical_part(bench.real->rollout_seeded(*bench.learner_policy, pf.theta,
                                                      bench.task.initial_state, ref,
                                                      bench.task.horizon, o.seed),
                           bench.physical_state_dim)
-          : ModelRealSystem(bench.nominal_plain)
-                .rollout(*bench.policy, pf.theta, x0, ref, bench.task.horizon);
+          : physical_part(ModelRealSystem(bench.nominal)
+                              .rollout(*bench.learner_policy, pf.theta, bench.task.initial_state,
+                                       ref,
+                                       bench.task.horizon),
+                          bench.physical_state_dim);
   if (!tr.failure.empty()) throw std::runtime_error("the real system failed: " + tr.failure);
   const std::string csv =
       trajectory_header(false) +

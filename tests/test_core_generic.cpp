@@ -104,4 +104,161 @@ TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
   EXPECT_NE(st.history[1].update_record.qp_status, "solved");
 }
 
+/// A batch of real rollouts whose starts miss the task's start by `scatter`·(fixed offsets).
+std::vector<Trajectory> scattered_batch(const Scenario& s, const Vector& theta, double scatter) {
+  ModelRealSystem real(s.real_model);
+  Rng rng(11, 0);
+  std::vector<Trajectory> batch;
+  for (int b = 0; b < 4; ++b) {
+    Vector x0 = s.task.initial_state, offset(4);
+    for (int i = 0; i < 4; ++i) offset[i] = rng.uniform(-1, 1);
+    x0 += scatter * offset;
+    batch.push_back(real.rollout(*s.policy, theta, x0, s.refs->sample(rng), s.task.horizon));
+  }
+  return batch;
+}
+
+// Start handling of the update: without the start correction the quadratic model and the
+// model check both start from the measured starts, so q(0), the check at θ̂ = 0 and the mean
+// measured cost coincide. With it, q(0) is the batch moved to the task's start to first order
+// and the check at θ̂ = 0 differs from it by the dropped second-order terms (halving the
+// scatter quarters the gap), which is why the realized decrease is measured from the check's
+// own start value.
+TEST(GenericCore, StartCorrectionMovesTheBatchToTheTaskStart) {
+  Scenario s;
+  Rng rng(4, 0);
+  const Vector theta0 = s.policy->initial_parameters(rng) * 2.0;
+  s.learner.start_correction = false;
+  {
+    Learner learner(s.nominal, s.policy, s.task, s.learner);
+    const auto batch = scattered_batch(s, theta0, 0.2);
+    double mean = 0;
+    for (const auto& tr : batch) mean += s.task.cost(tr) / 4.0;
+    Vector theta = theta0;
+    const UpdateRecord rec = learner.update(batch, theta);
+    EXPECT_NEAR(rec.measured_cost, mean, 1e-9 * mean);
+    EXPECT_NEAR(rec.hybrid_start_cost, mean, 1e-9 * mean);
+  }
+  s.learner.start_correction = true;
+  double gap[2];
+  for (int k = 0; k < 2; ++k) {
+    Learner learner(s.nominal, s.policy, s.task, s.learner);
+    const auto batch = scattered_batch(s, theta0, 0.02 / (1 << k));
+    Vector theta = theta0;
+    const UpdateRecord rec = learner.update(batch, theta);
+    gap[k] = std::abs(rec.hybrid_start_cost - rec.measured_cost);
+  }
+  EXPECT_GT(gap[1], 1e-8);
+  EXPECT_GT(gap[0] / gap[1], 3.0);
+  EXPECT_LT(gap[0] / gap[1], 5.0);
+}
+
+TEST(GenericCore, BoxSpreadIsTheCentreAndTheCorners) {
+  const BoxReferenceSampler box((Vector(4) << -1, 0, 2, 5).finished(),
+                                (Vector(4) << 1, 0, 4, 5).finished());
+  const std::vector<Vector> pts = box.spread();
+  ASSERT_EQ(pts.size(), 5u);  // centre + 2² corners over the two free components
+  EXPECT_EQ(pts[0], (Vector(4) << 0, 0, 3, 5).finished());
+  for (std::size_t i = 1; i < pts.size(); ++i) {
+    EXPECT_EQ(std::abs(pts[i][0]), 1.0);
+    EXPECT_EQ(pts[i][1], 0.0);
+    EXPECT_TRUE(pts[i][2] == 2.0 || pts[i][2] == 4.0);
+    EXPECT_EQ(pts[i][3], 5.0);
+  }
+  for (std::size_t i = 1; i < pts.size(); ++i)
+    for (std::size_t j = 1; j < i; ++j) EXPECT_NE(pts[i], pts[j]);
+}
+
+/// Mean |h(x, r; θ1) − h(x, r; θ0)| over measured states x of `batch` and references `refs`,
+/// divided by |θ1 − θ0|: how much a step moved the policy's outputs per unit of step.
+double output_change_per_step(const Policy& policy, const std::vector<Trajectory>& batch,
+                              const std::vector<Vector>& refs, const Vector& th0,
+                              const Vector& th1) {
+  auto data = policy.make_data();
+  Vector u0(policy.output_dim()), u1(policy.output_dim());
+  double sum = 0;
+  int count = 0;
+  for (const auto& tr : batch)
+    for (Index t = 0; t < tr.inputs.cols(); t += 4)
+      for (const auto& r : refs) {
+        policy.evaluate(tr.states.col(t), r, th0, *data, u0);
+        policy.evaluate(tr.states.col(t), r, th1, *data, u1);
+        sum += (u1 - u0).norm();
+        ++count;
+      }
+  return sum / count / (th1 - th0).norm();
+}
+
+// Function-space damping: with a large μ the step still lowers the predicted cost but moves
+// the policy's outputs at the regularization points far less per unit of step (it prefers
+// directions the outputs do not see), and μ = 0 is the plain update.
+TEST(GenericCore, OutputRegularizationKeepsThePolicyOutputsInPlace) {
+  Scenario s;
+  Rng rng(8, 0);
+  const Vector theta0 = s.policy->initial_parameters(rng) * 2.0;
+  const auto batch = scattered_batch(s, theta0, 0.0);
+  const std::vector<Vector> refs = s.refs->spread();
+  double change[2];
+  for (int k = 0; k < 2; ++k) {
+    s.learner.output_regularization = k == 0 ? 0.0 : 100.0;
+    Learner learner(s.nominal, s.policy, s.task, s.learner);
+    learner.set_regularization_references(refs);
+    Vector theta = theta0;
+    const UpdateRecord rec = learner.update(batch, theta);
+    ASSERT_EQ(rec.qp_status, "solved");
+    EXPECT_LT(rec.predicted_cost, rec.measured_cost);
+    ASSERT_GT((theta - theta0).norm(), 0.0);
+    change[k] = output_change_per_step(*s.policy, batch, refs, theta0, theta);
+  }
+  EXPECT_LT(change[1], 0.3 * change[0]) << change[0] << " vs " << change[1];
+}
+
+/// The real double integrator, except that any θ other than `good` flies 10 m off in x.
+class PunishingSystem final : public RealSystem {
+ public:
+  PunishingSystem(std::shared_ptr<const NominalModel> m, Vector good)
+      : inner_(std::move(m)), good_(std::move(good)) {}
+  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
+                     int N) const override {
+    Trajectory t = inner_.rollout(p, th, x0, ref, N);
+    if (th != good_) t.states.row(0).array() += 10.0;
+    return t;
+  }
+
+ private:
+  ModelRealSystem inner_;
+  Vector good_;
+};
+
+// Rollback: the batch after the first step costs far more than the one before, so the step is
+// undone (θ is again the initial θ, bitwise), the radius drops below the step's length, and
+// the event says why; without a rollback factor the step stays.
+TEST(GenericCore, RollbackUndoesAStepTheRealSystemPunishes) {
+  for (const double factor : {0.0, 1.5}) {
+    Scenario s;
+    s.trial.updates = 2;
+    s.learner.trust_region.rollback_factor = factor;
+    TrialState st = initial_trial_state(0, 5, *s.policy, *s.refs, s.trial.test_references);
+    const Vector theta0 = st.theta;
+    auto real = std::make_shared<PunishingSystem>(s.real_model, theta0);
+    TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
+    runner.run(st, [](const TrialState&) {});
+    ASSERT_EQ(st.history.size(), 3u);
+    const UpdateRecord& first = st.history[1].update_record;
+    ASSERT_TRUE(first.accepted);
+    const UpdateRecord& second = st.history[2].update_record;
+    if (factor == 0) {
+      EXPECT_NE(st.theta, theta0);
+      EXPECT_EQ(second.event.find("undone"), std::string::npos);
+    } else {
+      EXPECT_EQ(st.theta, theta0);
+      EXPECT_NE(second.event.find("last step undone"), std::string::npos) << second.event;
+      EXPECT_DOUBLE_EQ(st.learner.radius,
+                       std::max(s.learner.trust_region.min_radius,
+                                s.learner.trust_region.shrink_factor *
+                                    std::min(first.radius_next, first.step_norm_inf)));
+    }
+  }
+}
+
 }  // namespace

@@ -2,7 +2,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <iomanip>
 #include <limits>
+#include <sstream>
 
 namespace hygipo {
 
@@ -56,6 +58,7 @@ TrialRunner::TrialRunner(std::shared_ptr<const NominalModel> model,
         return learner;
       }()) {
   trial_.validate();
+  if (training_sampler_) learner_.set_regularization_references(training_sampler_->spread());
 }
 
 namespace {
@@ -166,6 +169,19 @@ void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)
                               " batch rollout(s) diverged: last step undone, radius shrunk";
       m.update_record.radius_next = learner_.radius();
       failed = true;
+    } else if (const double factor = learner_.settings().trust_region.rollback_factor;
+               factor > 0 && s.previous_theta.size() > 0 && m.batch_diverged == 0 &&
+               !usable.empty() && m.learning_cost > factor * s.history.back().learning_cost) {
+      // The real system contradicts the model's verdict on the last step: undo it.
+      std::ostringstream note;
+      note << "measured cost rose " << std::setprecision(3)
+           << m.learning_cost / s.history.back().learning_cost
+           << "-fold: last step undone, radius shrunk; ";
+      s.theta = s.previous_theta;
+      s.previous_theta.resize(0);
+      learner_.shrink_radius_below(s.history.back().update_record.step_norm_inf);
+      m.update_record.event = note.str();
+      m.update_record.radius_next = learner_.radius();
     } else if (usable.empty() && m.batch_diverged == 0) {
       m.update_record.event = "no usable batch rollout: no update";
       m.update_record.radius_next = learner_.radius();

@@ -29,6 +29,7 @@ void TrustRegionSettings::validate() const {
   if (!(constraint_tolerance >= 0)) bad("constraint_tolerance must be >= 0");
   if (!(realized_increase_factor == 0 || realized_increase_factor >= 1))
     bad("realized_increase_factor must be 0 (off) or >= 1");
+  if (!(rollback_factor == 0 || rollback_factor >= 1)) bad("rollback_factor must be 0 (off) or >= 1");
 }
 
 void LearnerSettings::validate() const {
@@ -39,6 +40,8 @@ void LearnerSettings::validate() const {
     throw InputError("learner.replay_decay must be in (0, 1]");
   if (!(step_regularization > 0))
     throw InputError("learner.step_regularization must be > 0 (it makes the QP strictly convex)");
+  if (!(output_regularization >= 0))
+    throw InputError("learner.output_regularization must be >= 0 (0: off)");
   if (threads < 1) throw InputError("threads must be >= 1");
 }
 
@@ -71,6 +74,46 @@ Learner::~Learner() = default;
 void Learner::shrink_radius() {
   state_.radius = std::max(settings_.trust_region.min_radius,
                            state_.radius * settings_.trust_region.shrink_factor);
+}
+
+Matrix Learner::output_metric(const std::vector<Trajectory>& batch, const Vector& theta) const {
+  // Measured states every `stride` steps of every rollout, each paired with the next reference
+  // of the list (spread references, then the batch's own) in turn.
+  std::vector<Vector> refs = regularization_refs_;
+  for (const auto& tr : batch) refs.push_back(tr.reference);
+  const int N = task_.horizon, stride = std::max(1, N / 10);
+  std::vector<std::pair<const Trajectory*, int>> points;
+  for (const auto& tr : batch)
+    for (int t = 0; t < N; t += stride) points.emplace_back(&tr, t);
+  const int m = policy_->output_dim(), k = policy_->num_params(), n = policy_->state_dim();
+  const auto S = static_cast<Index>(points.size());
+  Matrix J(m * S, k);
+#pragma omp parallel num_threads(settings_.threads)
+  {
+    auto data = policy_->make_data();
+    Vector u(m);
+    Matrix du_dx(m, n), du_dtheta(m, k);
+#pragma omp for schedule(static)
+    for (Index j = 0; j < S; ++j) {
+      const auto& [tr, t] = points[j];
+      policy_->jacobians(tr->states.col(t), refs[j % refs.size()], theta, *data, u, du_dx,
+                         du_dtheta);
+      J.middleRows(m * j, m) = du_dtheta;
+    }
+  }
+  Matrix G = Matrix::Zero(k, k);
+  syrk_lower_add(J, 1.0 / static_cast<double>(S), G, settings_.threads);
+  G.triangularView<Eigen::StrictlyUpper>() = G.transpose();
+  return G;
+}
+
+Vector Learner::rollout_start(const Trajectory& tr) const {
+  return settings_.start_correction ? task_.initial_state : Vector(tr.states.col(0));
+}
+
+void Learner::shrink_radius_below(double step_norm) {
+  const TrustRegionSettings& trs = settings_.trust_region;
+  state_.radius = std::max(trs.min_radius, trs.shrink_factor * std::min(state_.radius, step_norm));
 }
 
 void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vector& theta,
@@ -109,7 +152,8 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
   for (int b = 0; b < B; ++b) {
     const Trajectory& tr = batch[b];
     LiftedSensitivities& L = lifted_[b];
-    const Vector dx0 = task_.initial_state - tr.states.col(0);  // x̂(0)
+    const Vector start = rollout_start(tr);
+    const Vector dx0 = start - tr.states.col(0);  // x̂(0)
     // Rows of J_b = √w ⊙ M_θ rows and r_b = √w ⊙ (x_meas + M_x0 x̂0 − x_ref), weight w = Q for
     // t < N and P for t = N.
     Vector r(N * nc);
@@ -125,7 +169,7 @@ void Learner::build_batch_model(const std::vector<Trajectory>& batch, const Vect
       }
     // The t = 0 term of (12) is constant in θ̂.
     bm.c0 += ((task_.running_weight.array() *
-               (task_.initial_state - tr.reference).array().square())
+               (start - tr.reference).array().square())
                   .sum() +
               r.squaredNorm()) /
              B;
@@ -192,7 +236,7 @@ double Learner::hybrid_cost(const std::vector<Trajectory>& batch,
     hyb.reference = tr.reference;
     hyb.states.resize(n, task_.horizon + 1);
     hyb.inputs.resize(m, task_.horizon);
-    hyb.states.col(0) = task_.initial_state;
+    hyb.states.col(0) = rollout_start(tr);
     auto data = policy_->make_data();
     Vector u(m), x_next(n);
     for (int t = 0; t < task_.horizon; ++t) {
@@ -259,7 +303,13 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
   }
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
-  H.diagonal().array() += settings_.step_regularization * H.diagonal().mean();
+  const double curvature = H.diagonal().mean();
+  if (settings_.output_regularization > 0) {
+    const Matrix G = output_metric(batch, theta);
+    const double g_scale = G.diagonal().mean();
+    if (g_scale > 0) H += (settings_.output_regularization * curvature / g_scale) * G;
+  }
+  H.diagonal().array() += settings_.step_regularization * curvature;
   rec.qp_build_seconds += seconds_since(t0);
 
   // One-step model errors along the measured trajectories, d_t = x_{t+1} − f_A(x_t, u_t).
@@ -289,6 +339,17 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
   QpSolver solver(H, g);
   rec.qp_solve_seconds += seconds_since(t0);
   rec.measured_cost = current->c0;
+  // The check's own value at θ̂ = 0. It equals q(0) when the measured start is the task's; with
+  // a scattered start it differs by the O(|x̂0|²) terms that the linear start correction drops,
+  // and the realized decrease must be measured from it, not from q(0): at small radii that
+  // offset would otherwise swamp the decrease and reject every step.
+  double hybrid_start = current->c0;
+  if (trs.model_check) {
+    t0 = Clock::now();
+    hybrid_start = hybrid_cost(batch, residuals, theta, nullptr);
+    rec.hybrid_start_cost = hybrid_start;
+    rec.check_seconds += seconds_since(t0);
+  }
   for (int attempt = 0; attempt <= trs.max_reoptimizations; ++attempt) {
     rec.reoptimizations = attempt;
     rec.radius_used = delta;
@@ -322,7 +383,7 @@ UpdateRecord Learner::update(const std::vector<Trajectory>& batch, Vector& theta
     double violation = 0;
     rec.hybrid_cost = hybrid_cost(batch, residuals, theta + qr.z, &violation);
     rec.check_seconds += seconds_since(t0);
-    rec.ratio = (rec.measured_cost - rec.hybrid_cost) / predicted_decrease;
+    rec.ratio = (hybrid_start - rec.hybrid_cost) / predicted_decrease;
     const bool ratio_ok = rec.ratio >= trs.accept_ratio;
     const bool constraints_ok = violation <= trs.constraint_tolerance;
     if (ratio_ok && constraints_ok) {

@@ -85,6 +85,21 @@ BoxReferenceSampler::BoxReferenceSampler(Vector lower, Vector upper)
     throw InputError("reference box: lower must not exceed upper");
 }
 
+std::vector<Vector> BoxReferenceSampler::spread() const {
+  std::vector<Index> free;
+  for (Index i = 0; i < lower_.size(); ++i)
+    if (lower_[i] < upper_[i]) free.push_back(i);
+  std::vector<Vector> points{0.5 * (lower_ + upper_)};
+  if (free.size() > 10) return points;  // 2^k corners would be too many
+  for (std::size_t mask = 0; mask < (std::size_t{1} << free.size()); ++mask) {
+    Vector r = lower_;
+    for (std::size_t b = 0; b < free.size(); ++b)
+      if (mask & (std::size_t{1} << b)) r[free[b]] = upper_[free[b]];
+    points.push_back(std::move(r));
+  }
+  return points;
+}
+
 Vector BoxReferenceSampler::sample(Rng& rng) const {
   Vector r(lower_.size());
   for (Index i = 0; i < r.size(); ++i)

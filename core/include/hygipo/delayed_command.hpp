@@ -1,8 +1,9 @@
 // A command that acts one command period late (the latency of a ground-station policy),
 // modelled exactly by augmenting the state with the pending command: z = [x, u_prev],
 //   z_{t+1} = [f(x_t, u_prev,t), u_t],   A = [[f_x, f_u], [0, 0]],   B = [[0], [I]].
-// The policy still sees only x (its Jacobian w.r.t. u_prev is zero), and a real system's
-// measured trajectories are augmented with their previous commands (u_prev,0 = 0: hover).
+// The policy still sees only x (its Jacobian w.r.t. u_prev is zero, StatePrefixPolicy), and a
+// real system's measured trajectories are augmented with their previous commands by
+// ModelObservedSystem (u_prev,0 = 0: hover).
 #pragma once
 
 #include <memory>
@@ -43,7 +44,7 @@ class DelayedCommandModel final : public NominalModel {
   std::shared_ptr<const NominalModel> base_;
 };
 
-/// A policy on x used on the augmented state [x, u_prev] (it ignores u_prev).
+/// A policy on x used on an augmented state [x, e] (it ignores e).
 class StatePrefixPolicy final : public Policy {
  public:
   StatePrefixPolicy(std::shared_ptr<const Policy> inner, int extra)
@@ -71,45 +72,6 @@ class StatePrefixPolicy final : public Policy {
  private:
   std::shared_ptr<const Policy> inner_;
   int extra_;
-};
-
-/// A real system whose trajectories are augmented with the previous command, for learning
-/// with DelayedCommandModel. It flies `inner_policy` (the policy on x), whatever policy object
-/// the caller passes; the start state and reference are cut to the inner system's size.
-class DelayedCommandSystem final : public RealSystem {
- public:
-  DelayedCommandSystem(std::shared_ptr<const RealSystem> inner,
-                       std::shared_ptr<const Policy> inner_policy, int state_dim, int input_dim)
-      : inner_(std::move(inner)), policy_(std::move(inner_policy)), n_(state_dim), m_(input_dim) {}
-  Trajectory rollout(const Policy& p, const Vector& theta, const Vector& z0, const Vector& ref,
-                     int horizon) const override {
-    return rollout_seeded(p, theta, z0, ref, horizon, 0);
-  }
-  Trajectory rollout_seeded(const Policy&, const Vector& theta, const Vector& z0, const Vector& ref,
-                            int horizon, std::uint64_t seed) const override {
-    Trajectory in = inner_->rollout_seeded(*policy_, theta, z0.head(n_), ref.head(n_), horizon, seed);
-    Trajectory out;
-    out.reference = augment(ref);
-    out.failure = in.failure;
-    out.inputs = in.inputs;
-    out.states.resize(n_ + m_, in.states.cols());
-    out.states.topRows(n_) = in.states;
-    out.states.bottomRows(m_).col(0).setZero();
-    for (Index t = 1; t < in.states.cols(); ++t)
-      out.states.bottomRows(m_).col(t) = in.inputs.col(t - 1);
-    return out;
-  }
-  bool concurrent_rollouts() const override { return inner_->concurrent_rollouts(); }
-  Vector augment(const Vector& v) const {
-    Vector a = Vector::Zero(n_ + m_);
-    a.head(n_) = v.head(n_);
-    return a;
-  }
-
- private:
-  std::shared_ptr<const RealSystem> inner_;
-  std::shared_ptr<const Policy> policy_;
-  int n_, m_;
 };
 
 }  // namespace hygipo

@@ -98,6 +98,9 @@ class ReferenceSampler {
  public:
   virtual ~ReferenceSampler() = default;
   virtual Vector sample(Rng& rng) const = 0;
+  /// A fixed set of references spread over the domain (no randomness), where the learner may
+  /// regularize the policy away from the references it flew. Empty: none known.
+  virtual std::vector<Vector> spread() const { return {}; }
 };
 
 /// x_ref uniform in the box [lower, upper] (components with lower == upper are fixed).
@@ -105,6 +108,8 @@ class BoxReferenceSampler final : public ReferenceSampler {
  public:
   BoxReferenceSampler(Vector lower, Vector upper);
   Vector sample(Rng& rng) const override;
+  /// The centre and the corners of the box (over its non-degenerate components).
+  std::vector<Vector> spread() const override;
 
  private:
   Vector lower_, upper_;

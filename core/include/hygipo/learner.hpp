@@ -42,6 +42,12 @@ struct TrustRegionSettings {
   /// Realized check after each new batch: when the new batch's mean cost exceeds the mean cost
   /// of the previous batch by this factor, δ ← δ·shrink (0 disables).
   double realized_increase_factor = 0.0;
+  /// Rollback on the real system's verdict: when the batch measured after a step costs more
+  /// than this factor times the batch measured before it, the step is undone (θ returns to the
+  /// parameters of the earlier batch) and δ ← shrink·min(δ, |last step|∞), so the step tried
+  /// next is really shorter. The new batch is logged but not learned from. 0 disables. Batch
+  /// costs are comparable when the training references repeat (fixed training waypoints).
+  double rollback_factor = 0.0;
   void validate() const;
 };
 
@@ -54,6 +60,16 @@ struct LearnerSettings {
   double replay_decay = 0.5;
   /// ε of the damping term ½·ε·mean(diag H)·|θ̂|² (relative to the model's curvature, > 0).
   double step_regularization = 1.0;
+  /// true: every measured rollout is moved to the task's start state x_0 with the lifted
+  /// start sensitivity (x̂(0) = x_0 − x_meas(0), spec §5), and the update minimizes the cost
+  /// from x_0. false: each rollout keeps its measured start, so the update minimizes the
+  /// batch's cost over the starts it actually met (a sample of the start scatter).
+  bool start_correction = true;
+  /// μ of the function-space damping ½·μ·s·(1/S)Σ_j |∂h/∂θ(x_j, r_j) θ̂|², s = mean(diag H) /
+  /// mean(diag G): how far a step may move the policy's *outputs* at measured states x_j paired
+  /// with references r_j spread over the reference domain (and the batch's own). With few
+  /// training references it keeps the policy from changing where no rollout was flown. 0: off.
+  double output_regularization = 0.0;
   int threads = 1;
   void validate() const;
 };
@@ -70,8 +86,10 @@ struct UpdateRecord {
   double step_norm_inf = 0;
   double measured_cost = 0;   ///< q(0): mean cost of the batch (with x̂0 correction)
   double predicted_cost = 0;  ///< q(θ̂): linear prediction
-  double hybrid_cost = 0;     ///< J(X_hyb): nominal-nonlinear check
-  double ratio = 0;           ///< ρ
+  double hybrid_cost = 0;     ///< J(X_hyb(θ̂)): nominal-nonlinear check of the step
+  /// J(X_hyb(0)): the check at θ̂ = 0 (equals q(0) up to O(|x̂0|²) terms of the start offset).
+  double hybrid_start_cost = 0;
+  double ratio = 0;           ///< ρ = (J_hyb(0) − J_hyb(θ̂)) / (q(0) − q(θ̂))
   std::string event;          ///< why a step was tightened or rejected, empty if clean
   double linearization_seconds = 0, lifted_seconds = 0, qp_build_seconds = 0,
          qp_solve_seconds = 0, check_seconds = 0, total_seconds = 0;
@@ -98,12 +116,18 @@ class Learner {
   UpdateRecord update(const std::vector<Trajectory>& batch, Vector& theta);
   /// Marks the last step as bad (its rollouts diverged): δ ← δ·shrink.
   void shrink_radius();
+  /// Marks the last step, of length |θ̂|∞ = step_norm, as bad: δ ← shrink·min(δ, step_norm),
+  /// so that the next step is shorter even when the last one was inside the trust region.
+  void shrink_radius_below(double step_norm);
 
   double radius() const { return state_.radius; }
   const LearnerState& state() const { return state_; }
   /// Restores a checkpointed state (rebuilds the replay models from their trajectories).
   void restore(const LearnerState& state);
   const TaskSpec& task() const { return task_; }
+  const LearnerSettings& settings() const { return settings_; }
+  /// References for output_regularization (typically ReferenceSampler::spread()).
+  void set_regularization_references(std::vector<Vector> refs) { regularization_refs_ = std::move(refs); }
 
  private:
   struct BatchModel;
@@ -111,7 +135,12 @@ class Learner {
                          BatchModel& model, UpdateRecord* rec);
   double hybrid_cost(const std::vector<Trajectory>& batch, const std::vector<Matrix>& residuals,
                      const Vector& theta_new, double* max_violation) const;
+  /// G = (1/S) Σ_j J_jᵀJ_j, J_j = ∂h/∂θ at the pairs (x_j, r_j) of output_regularization.
+  Matrix output_metric(const std::vector<Trajectory>& batch, const Vector& theta) const;
+  /// The start state the update predicts a rollout from (see start_correction).
+  Vector rollout_start(const Trajectory& tr) const;
 
+  std::vector<Vector> regularization_refs_;
   std::shared_ptr<const NominalModel> model_;
   std::shared_ptr<const Policy> policy_;
   TaskSpec task_;

@@ -11,6 +11,7 @@
 #include "hygipo/held_input_model.hpp"
 #include "hygipo/quadcopter/hardware_sim.hpp"
 #include "hygipo/mlp_policy.hpp"
+#include "hygipo/model_observer.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/dynamics.hpp"
 
@@ -40,6 +41,9 @@ struct BenchmarkConfig {
   /// Model a one-command-period latency in f_A (state augmented by the pending command,
   /// DelayedCommandModel); the learner then works on 21-dimensional states.
   bool model_command_delay = false;
+  /// > 0: f_A lags the controller's wrench with this time constant (s; LaggedWrenchDynamics,
+  /// the motor time constant), state augmented by the acting wrench; 0: no actuator lag.
+  double model_motor_time_constant = 0.0;
   /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem;
   /// "external": another process over the hygipo-rollout protocol (docs/protocol.md).
   std::string real_system = "model";
@@ -70,14 +74,11 @@ struct Benchmark {
   /// `command_substeps` steps with the command held (HeldInputModel) when that is > 1.
   std::shared_ptr<const NominalModel> nominal;
   std::shared_ptr<const NominalModel> real_model;
-  /// f_A at the command rate on the physical state (equal to `nominal` unless the command
-  /// delay is modelled).
-  std::shared_ptr<const NominalModel> nominal_plain;
   double command_period = 0;  ///< s, dt · command_substeps
   std::shared_ptr<const RealSystem> real;
   std::shared_ptr<const MlpPolicy> policy;
   /// The policy as the learner and trainer use it: `policy` itself, or the policy on the
-  /// augmented state when model_command_delay is on.
+  /// augmented state z = [x, e] when f_A models a motor lag or the command delay.
   std::shared_ptr<const Policy> learner_policy;
   int physical_state_dim = layout::kStateDim;  ///< 18: the leading entries of every state
   TaskSpec task;
