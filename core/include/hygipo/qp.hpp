@@ -27,7 +27,7 @@ namespace hygipo {
 struct QpSettings {
   /// Dual active-set iterations (constraint additions plus drops) per solve; ~1–3 ms each at
   /// n = 1859. An unsolved QP makes the trust region shrink and re-optimize.
-  int max_iterations = 2000;
+  int max_iterations = 20000;
   int pdas_max_iter = 15;          ///< iterations of the box pass (it settles in 2–8 when it does)
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;
