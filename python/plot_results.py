@@ -3,8 +3,10 @@
 
 learning_curves.png  -- Fig. 2 style: learning cost, test cost and test terminal distance
                         against samples, mean +/- std (population) over trials.
-test_trajectories.png -- Fig. 3 style: the final policy of trial 0 on its first 15 test
-                        waypoints, in 3-D.
+cost_per_iteration.png -- Fig. 6 style: the measured batch cost before each update and
+                        the test cost after it, against the iteration, one line per trial.
+test_trajectories.png -- Fig. 3 / Fig. 7 style: the final policy of trial 0 on its first 15
+                        test waypoints, in 3-D.
 Usage: plot_results.py RUN_DIR
 """
 import csv
@@ -81,6 +83,29 @@ def learning_curves(run_dir, trials):
     return out
 
 
+def cost_per_iteration(run_dir, trials):
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key, label in [(axes[0], "learning_cost", "measured batch cost J of θ_i"),
+                           (axes[1], "test_cost", "test cost J of θ_i (test waypoints)")]:
+        for k, t in enumerate(trials):
+            it = column(t, "update")
+            y = column(t, key)
+            if key == "learning_cost":  # the batch of update i is flown with θ_{i-1}
+                it = it - 1
+            ok = ~np.isnan(y)
+            ax.plot(it[ok], y[ok], marker="o", ms=3, lw=1, color=f"C{k % 10}", label=f"trial {k}")
+        ax.set_xlabel("iteration (policy θ_i)")
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = os.path.join(run_dir, "cost_per_iteration.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def test_trajectories(run_dir):
     tdir = os.path.join(run_dir, "trial_0")
     rows = read_csv(os.path.join(tdir, "test_trajectories.csv"))
@@ -118,6 +143,7 @@ def main():
         return 2
     trials = [read_csv(p) for p in paths]
     print("wrote", learning_curves(run_dir, trials))
+    print("wrote", cost_per_iteration(run_dir, trials))
     print("wrote", test_trajectories(run_dir))
     return 0
 
