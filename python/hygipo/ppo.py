@@ -47,16 +47,18 @@ def evaluate(model, waypoints: np.ndarray) -> dict:
             "terminal_distance_per_waypoint": dist, "cost_per_waypoint": cost}
 
 
-def make_model(env, seed: int, n_steps: int):
+def make_model(env, seed: int, n_steps: int, log_std_init: float = 0.0):
     import torch
     from stable_baselines3 import PPO
     return PPO("MlpPolicy", env, learning_rate=1e-3, n_steps=n_steps, seed=seed, device="cpu",
                policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32]),
-                                  activation_fn=torch.nn.Tanh, ortho_init=False),
+                                  activation_fn=torch.nn.Tanh, ortho_init=False,
+                                  log_std_init=log_std_init),
                verbose=0)
 
 
-def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1) -> dict:
+def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
+        log_std_init: float = 0.0) -> dict:
     import torch
     from stable_baselines3 import PPO
     torch.set_num_threads(1)
@@ -68,10 +70,13 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1) 
     os.makedirs(run_dir, exist_ok=True)
     progress_path = os.path.join(run_dir, "progress.json")
     progress = {"variant": variant, "seed": seed, "n_envs": n_envs, "snapshots": []}
+    if log_std_init != 0.0:  # an ablation; the spec's run keeps SB3's default 0
+        progress["log_std_init"] = log_std_init
     if os.path.exists(progress_path):
         with open(progress_path) as f:
             progress = json.load(f)
-        if progress["variant"] != variant or progress["seed"] != seed or progress["n_envs"] != n_envs:
+        if (progress["variant"] != variant or progress["seed"] != seed
+                or progress["n_envs"] != n_envs or progress.get("log_std_init", 0.0) != log_std_init):
             raise ValueError(f"{run_dir} holds a run with other settings; choose another --out")
     done = {s["samples"] for s in progress["snapshots"]}
     env = QuadWaypointVecEnv(n_envs, randomize=variant == "robust", seed=seed)
@@ -88,7 +93,7 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1) 
                 model = PPO.load(os.path.join(run_dir, f"model_{last['samples']}.zip"), env=env,
                                  device="cpu")
             else:
-                model = make_model(env, seed, 2048 // n_envs)
+                model = make_model(env, seed, 2048 // n_envs, log_std_init)
         target = budget * EPISODE_STEPS
         model.learn(total_timesteps=max(target - model.num_timesteps, 1), reset_num_timesteps=False)
         model.save(snap)
@@ -113,6 +118,9 @@ def main(argv=None) -> int:
     p.add_argument("--budgets", default="100,1000,10000",
                    help="sample budgets (episodes), comma-separated")
     p.add_argument("--n-envs", type=int, default=1)
+    p.add_argument("--log-std-init", type=float, default=0.0,
+                   help="ablation only: initial log std of the Gaussian policy in action units "
+                        "(SB3 default 0, i.e. sigma = 1 = 2 m/s; log(0.5) = -0.693 gives 1 m/s)")
     a = p.parse_args(argv)
     try:
         budgets = [int(b) for b in a.budgets.split(",")]
@@ -120,7 +128,7 @@ def main(argv=None) -> int:
         p.error("--budgets must be comma-separated integers, e.g. 100,1000,10000")
     if any(b < 1 for b in budgets):
         p.error("--budgets must be positive")
-    run(a.variant, a.seed, a.out, budgets, a.n_envs)
+    run(a.variant, a.seed, a.out, budgets, a.n_envs, a.log_std_init)
     return 0
 
 
