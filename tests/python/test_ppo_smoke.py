@@ -16,3 +16,15 @@ def test_ppo_harness_trains_evaluates_and_resumes(tmp_path):
     assert [s["timesteps"] for s in prog["snapshots"]] == [2048, 4096]
     saved = json.loads((out / "robust_seed0" / "progress.json").read_text())
     assert saved["snapshots"][1]["samples"] == 10
+
+
+def test_ppo_ablation_setting_is_recorded_and_a_mismatched_resume_is_refused(tmp_path):
+    import math
+
+    import pytest
+
+    out = tmp_path / "ppo"
+    prog = ppo.run("ideal", 1, str(out), [5], n_envs=2, log_std_init=math.log(0.5))
+    assert prog["log_std_init"] == math.log(0.5)
+    with pytest.raises(ValueError, match="other settings"):
+        ppo.run("ideal", 1, str(out), [5, 10], n_envs=2)  # the spec's σ on an ablation run
