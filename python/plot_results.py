@@ -53,6 +53,23 @@ def summary_info(run_dir):
     return n, 0.20, "paper, 100 samples (0.20 m)"
 
 
+def _finish_axes(ax, xlabel, ylabel, log=True):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _save(fig, run_dir, name):
+    fig.tight_layout()
+    out = os.path.join(run_dir, name)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def learning_curves(run_dir, trials):
     n_test, ref_value, ref_label = summary_info(run_dir)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
@@ -70,17 +87,8 @@ def learning_curves(run_dir, trials):
                         label="± std")
         if key == "terminal_distance_mean":
             ax.axhline(ref_value, color="C3", ls="--", lw=1, label=ref_label)
-        ax.set_xlabel("samples (real rollouts)")
-        ax.set_ylabel(label)
-        if log:
-            ax.set_yscale("log")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = os.path.join(run_dir, "learning_curves.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+        _finish_axes(ax, "samples (real rollouts)", label, log)
+    return _save(fig, run_dir, "learning_curves.png")
 
 
 def cost_per_iteration(run_dir, trials):
@@ -94,16 +102,8 @@ def cost_per_iteration(run_dir, trials):
                 it = it - 1
             ok = ~np.isnan(y)
             ax.plot(it[ok], y[ok], marker="o", ms=3, lw=1, color=f"C{k % 10}", label=f"trial {k}")
-        ax.set_xlabel("iteration (policy θ_i)")
-        ax.set_ylabel(label)
-        ax.set_yscale("log")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = os.path.join(run_dir, "cost_per_iteration.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+        _finish_axes(ax, "iteration (policy θ_i)", label)
+    return _save(fig, run_dir, "cost_per_iteration.png")
 
 
 def test_trajectories(run_dir):
@@ -124,11 +124,7 @@ def test_trajectories(run_dir):
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(f"trial 0, final policy: {len(set(idx))} test waypoints (dots), start (cross)")
-    fig.tight_layout()
-    out = os.path.join(run_dir, "test_trajectories.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, run_dir, "test_trajectories.png")
 
 
 def main():

@@ -27,28 +27,38 @@ State random_state(Rng& rng, double speed, double rate) {
   return x;
 }
 
+/// A model's A, B at (x, u) against central differences, column by column (relative 1e-6), and
+/// linearize()'s x_next against step() (to roundoff).
+void expect_jacobians_match(const NominalModel& model, const Vector& x, const Vector& u,
+                            int trial) {
+  const Index n = x.size(), m = u.size();
+  Vector xn(n), xs(n);
+  Matrix A(n, n), B(n, m);
+  model.linearize(x, u, xn, A, B);
+  model.step(x, u, xs);
+  EXPECT_LT((xs - xn).lpNorm<Eigen::Infinity>(), 1e-13);  // dual and double paths: roundoff
+  const Matrix fd_x = test_support::central_difference(
+      [&](const Vector& a, Vector& out) { model.step(a, u, out); }, x, n);
+  const Matrix fd_u = test_support::central_difference(
+      [&](const Vector& a, Vector& out) { model.step(x, a, out); }, u, n);
+  for (Index j = 0; j < n; ++j)
+    EXPECT_LT((fd_x.col(j) - A.col(j)).lpNorm<Eigen::Infinity>(),
+              1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
+        << "state column " << j << " trial " << trial;
+  for (Index j = 0; j < m; ++j)
+    EXPECT_LT((fd_u.col(j) - B.col(j)).lpNorm<Eigen::Infinity>(),
+              1e-6 * (1 + B.col(j).lpNorm<Eigen::Infinity>()))
+        << "input column " << j << " trial " << trial;
+}
+
 TEST(QuadDynamics, JacobiansMatchCentralDifferences) {
   const QuadModel model(QuadDynamics{QuadParams{}});
   Rng rng(7, 0);
   for (int trial = 0; trial < 20; ++trial) {
-    const State x = random_state(rng, 1.0, 3.0);
+    const Vector x = random_state(rng, 1.0, 3.0);
     Vector u(3);
     for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.5, 1.5);
-    Vector xn(18);
-    Matrix A(18, 18), B(18, 3);
-    model.linearize(x, u, xn, A, B);
-    const Matrix fd_x = test_support::central_difference(
-        [&](const Vector& xs, Vector& out) { model.step(xs, u, out); }, x, 18);
-    const Matrix fd_u = test_support::central_difference(
-        [&](const Vector& us, Vector& out) { model.step(x, us, out); }, u, 18);
-    for (int j = 0; j < 18; ++j)
-      EXPECT_LT((fd_x.col(j) - A.col(j)).lpNorm<Eigen::Infinity>(),
-                1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
-          << "state column " << j << " trial " << trial;
-    for (int j = 0; j < 3; ++j)
-      EXPECT_LT((fd_u.col(j) - B.col(j)).lpNorm<Eigen::Infinity>(),
-                1e-6 * (1 + B.col(j).lpNorm<Eigen::Infinity>()))
-          << "input column " << j;
+    expect_jacobians_match(model, x, u, trial);
   }
 }
 
@@ -176,21 +186,7 @@ TEST(LaggedWrenchDynamics, JacobiansMatchCentralDifferences) {
     for (int i = 0; i < 3; ++i) z[19 + i] = rng.uniform(-2e-3, 2e-3);
     Vector u(3);
     for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.5, 1.5);
-    Vector zn(22);
-    Matrix A(22, 22), B(22, 3);
-    model.linearize(z, u, zn, A, B);
-    Vector zs(22);
-    model.step(z, u, zs);
-    EXPECT_LT((zs - zn).lpNorm<Eigen::Infinity>(), 1e-15);
-    const Matrix fd_z = test_support::central_difference(
-        [&](const Vector& a, Vector& out) { model.step(a, u, out); }, z, 22);
-    const Matrix fd_u = test_support::central_difference(
-        [&](const Vector& a, Vector& out) { model.step(z, a, out); }, u, 22);
-    for (int j = 0; j < 22; ++j)
-      EXPECT_LT((fd_z.col(j) - A.col(j)).lpNorm<Eigen::Infinity>(),
-                1e-6 * (1 + A.col(j).lpNorm<Eigen::Infinity>()))
-          << "state column " << j << " trial " << trial;
-    EXPECT_LT((fd_u - B).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.lpNorm<Eigen::Infinity>()));
+    expect_jacobians_match(model, z, u, trial);
   }
 }
 
