@@ -9,6 +9,8 @@ namespace hygipo::app {
 
 namespace {
 using nlohmann::json;
+using M = IterationMetrics;
+using A = Attempt;
 
 // JSON has no NaN or infinity; they are stored as strings so checkpoints round-trip exactly.
 json num(double x) {
@@ -16,223 +18,401 @@ json num(double x) {
   if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
   return x;
 }
-double to_num(const json& j) {
+
+[[noreturn]] void bad(const std::string& source, const std::string& where, const std::string& what) {
+  throw InputError("checkpoint " + source + ": " + where + " " + what +
+                   "; restore the file from a backup or start a new run");
+}
+
+double to_num(const json& j, const std::string& source, const std::string& where) {
   if (j.is_string()) {
     const auto s = j.get<std::string>();
     if (s == "nan") return std::numeric_limits<double>::quiet_NaN();
     if (s == "inf") return std::numeric_limits<double>::infinity();
     if (s == "-inf") return -std::numeric_limits<double>::infinity();
-    throw InputError("checkpoint: bad number string '" + s + "'");
   }
+  if (!j.is_number()) bad(source, where, "must be a number (or \"nan\", \"inf\", \"-inf\")");
   return j.get<double>();
 }
+
+long long to_count(const json& j, const std::string& source, const std::string& where,
+                   long long hi = std::numeric_limits<int>::max()) {
+  if (!j.is_number_integer()) bad(source, where, "must be an integer");
+  const auto v = j.is_number_unsigned() && j.get<std::uint64_t>() > static_cast<std::uint64_t>(hi)
+                     ? hi + 1
+                     : j.get<long long>();
+  if (v < 0 || v > hi) bad(source, where, "must be in [0, " + std::to_string(hi) + "]");
+  return v;
+}
+
 json vec(const Vector& v) {
   json a = json::array();
   for (Index i = 0; i < v.size(); ++i) a.push_back(num(v[i]));
   return a;
 }
-Vector to_vec(const json& j) {
+Vector to_vec(const json& j, const std::string& source, const std::string& where) {
+  if (!j.is_array()) bad(source, where, "must be an array of numbers");
   Vector v(static_cast<Index>(j.size()));
-  for (Index i = 0; i < v.size(); ++i) v[i] = to_num(j[static_cast<size_t>(i)]);
+  for (Index i = 0; i < v.size(); ++i)
+    v[i] = to_num(j[static_cast<size_t>(i)], source, where + "[" + std::to_string(i) + "]");
   return v;
 }
-json mat(const Matrix& m) {
-  json j;
-  j["rows"] = m.rows();
-  j["cols"] = m.cols();
-  j["data"] = vec(Eigen::Map<const Vector>(m.data(), m.size()));
+Vector to_finite_vec(const json& j, const std::string& source, const std::string& where) {
+  Vector v = to_vec(j, source, where);
+  if (!v.allFinite()) bad(source, where, "must hold finite numbers only");
+  return v;
+}
+
+// Field accessors. The enums are stored by their stable names.
+template <class E>
+E enum_from(const FieldValue& v, std::optional<E> (*parse)(std::string_view)) {
+  const auto& name = std::get<std::string>(v);
+  const std::optional<E> e = parse(name);
+  if (!e) throw InputError("unknown name \"" + name + "\"");
+  return *e;
+}
+FieldValue real(double x) { return x; }
+FieldValue count(long long x) { return x; }
+int as_int(const FieldValue& v) { return static_cast<int>(std::get<long long>(v)); }
+double as_real(const FieldValue& v) { return std::get<double>(v); }
+
+const Attempt& fin(const M& m) { return m.update_summary.final_attempt(); }
+
+std::string attempt_chain(const UpdateSummary& u) {
+  std::string s;
+  for (const Attempt& a : u.attempts) s += (s.empty() ? "" : ">") + std::string(to_string(a.outcome));
+  return s;
+}
+
+std::string csv_text(const FieldValue& v) {
+  if (const double* d = std::get_if<double>(&v)) {
+    std::ostringstream t;
+    t << std::setprecision(10) << *d;
+    return t.str();
+  }
+  if (const long long* i = std::get_if<long long>(&v)) return std::to_string(*i);
+  if (const bool* b = std::get_if<bool>(&v)) return *b ? "1" : "0";
+  std::string s = std::get<std::string>(v);
+  for (char& c : s)
+    if (c == ',' || c == '\n' || c == '\r') c = ';';
+  return s;
+}
+
+json to_json(const FieldValue& v) {
+  if (const double* d = std::get_if<double>(&v)) return num(*d);
+  if (const long long* i = std::get_if<long long>(&v)) return *i;
+  if (const bool* b = std::get_if<bool>(&v)) return *b;
+  return std::get<std::string>(v);
+}
+
+/// Reads the JSON value of a field of the kind its default value has.
+FieldValue from_json(const json& j, const FieldValue& kind, const std::string& source,
+                     const std::string& where) {
+  switch (kind.index()) {
+    case 0: return to_num(j, source, where);
+    case 1: return to_count(j, source, where);
+    case 2:
+      if (!j.is_boolean()) bad(source, where, "must be true or false");
+      return j.get<bool>();
+    default:
+      if (!j.is_string()) bad(source, where, "must be a string");
+      return j.get<std::string>();
+  }
+}
+
+template <class S>
+json fields_to_json(const std::vector<Field<S>>& fields, const S& s) {
+  json j = json::object();
+  for (const auto& f : fields)
+    if (f.set) j[std::string(f.name)] = to_json(f.get(s));
   return j;
 }
-Matrix to_mat(const json& j) {
-  Matrix m(j.at("rows").get<Index>(), j.at("cols").get<Index>());
-  const Vector d = to_vec(j.at("data"));
-  if (d.size() != m.size()) throw InputError("checkpoint: matrix data size mismatch");
-  Eigen::Map<Vector>(m.data(), m.size()) = d;
-  return m;
+
+template <class S>
+void fields_from_json(const std::vector<Field<S>>& fields, const json& j, S& s,
+                      const std::string& source, const std::string& where) {
+  if (!j.is_object()) bad(source, where, "must be an object");
+  for (const auto& f : fields) {
+    if (!f.set) continue;
+    const std::string key(f.name), at = where + "." + key;
+    const auto it = j.find(key);
+    if (it == j.end()) bad(source, at, "is missing");
+    try {
+      f.set(s, from_json(*it, f.get(S{}), source, at));
+    } catch (const InputError& e) {
+      if (std::string(e.what()).rfind("checkpoint ", 0) == 0) throw;
+      bad(source, at, e.what());
+    }
+  }
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    bool known = it.key() == "attempts";
+    for (const auto& f : fields) known = known || (f.set && f.name == it.key());
+    if (!known) bad(source, where + "." + it.key(), "is not a known field");
+  }
 }
-json record_json(const UpdateRecord& r) {
-  return {{"qp_status", r.qp_status},
-          {"qp_iterations", r.qp_iterations},
-          {"qp_active_rows", r.qp_active_rows},
-          {"qp_active_bounds", r.qp_active_bounds},
-          {"reoptimizations", r.reoptimizations},
-          {"accepted", r.accepted},
-          {"radius_used", num(r.radius_used)},
-          {"radius_next", num(r.radius_next)},
-          {"step_norm_inf", num(r.step_norm_inf)},
-          {"measured_cost", num(r.measured_cost)},
-          {"predicted_cost", num(r.predicted_cost)},
-          {"hybrid_cost", num(r.hybrid_cost)},
-          {"hybrid_start_cost", num(r.hybrid_start_cost)},
-          {"ratio", num(r.ratio)},
-          {"event", r.event},
-          {"linearization_seconds", r.linearization_seconds},
-          {"lifted_seconds", r.lifted_seconds},
-          {"qp_build_seconds", r.qp_build_seconds},
-          {"qp_solve_seconds", r.qp_solve_seconds},
-          {"check_seconds", r.check_seconds},
-          {"total_seconds", r.total_seconds}};
+
+template <class S>
+std::string markdown_table(const std::vector<Field<S>>& fields) {
+  std::string s = "| name | unit | stored | meaning |\n|---|---|---|---|\n";
+  for (const auto& f : fields)
+    s += "| `" + std::string(f.name) + "` | " + (f.unit.empty() ? "–" : std::string(f.unit)) +
+         " | " + (f.set ? "yes" : "derived") + (f.timing ? ", timing" : "") + " | " +
+         std::string(f.doc) + " |\n";
+  return s;
 }
-UpdateRecord record_from(const json& j) {
-  UpdateRecord r;
-  r.qp_status = j.at("qp_status");
-  r.qp_iterations = j.at("qp_iterations");
-  r.qp_active_rows = j.at("qp_active_rows");
-  r.qp_active_bounds = j.at("qp_active_bounds");
-  r.reoptimizations = j.at("reoptimizations");
-  r.accepted = j.at("accepted");
-  r.radius_used = to_num(j.at("radius_used"));
-  r.radius_next = to_num(j.at("radius_next"));
-  r.step_norm_inf = to_num(j.at("step_norm_inf"));
-  r.measured_cost = to_num(j.at("measured_cost"));
-  r.predicted_cost = to_num(j.at("predicted_cost"));
-  r.hybrid_cost = to_num(j.at("hybrid_cost"));
-  // Absent in checkpoints written before the field existed.
-  r.hybrid_start_cost = j.contains("hybrid_start_cost") ? to_num(j.at("hybrid_start_cost")) : 0.0;
-  r.ratio = to_num(j.at("ratio"));
-  r.event = j.at("event");
-  r.linearization_seconds = j.at("linearization_seconds");
-  r.lifted_seconds = j.at("lifted_seconds");
-  r.qp_build_seconds = j.at("qp_build_seconds");
-  r.qp_solve_seconds = j.at("qp_solve_seconds");
-  r.check_seconds = j.at("check_seconds");
-  r.total_seconds = j.at("total_seconds");
-  return r;
-}
-json traj_json(const Trajectory& t) {
-  return {{"states", mat(t.states)}, {"inputs", mat(t.inputs)}, {"reference", vec(t.reference)}};
-}
-Trajectory traj_from(const json& j) {
-  Trajectory t;
-  t.states = to_mat(j.at("states"));
-  t.inputs = to_mat(j.at("inputs"));
-  t.reference = to_vec(j.at("reference"));
-  return t;
-}
+
 }  // namespace
+
+// The fields of one evaluation point, in CSV column order.
+const std::vector<Field<M>>& metric_fields() {
+  static const std::vector<Field<M>> fields = {
+      {"update", "", "updates done before this evaluation",
+       [](const M& m) { return count(m.update); }, [](M& m, const FieldValue& v) { m.update = as_int(v); }},
+      {"samples", "", "real rollouts used for learning so far",
+       [](const M& m) { return count(m.samples); }, [](M& m, const FieldValue& v) { m.samples = as_int(v); }},
+      {"learning_cost", "", "mean J of the batch rolled out with the pre-update θ",
+       [](const M& m) { return real(m.learning_cost); },
+       [](M& m, const FieldValue& v) { m.learning_cost = as_real(v); }, true},
+      {"test_cost", "", "mean J over the test rollouts",
+       [](const M& m) { return real(m.test_cost); }, [](M& m, const FieldValue& v) { m.test_cost = as_real(v); }},
+      {"terminal_distance_mean", "m", "mean |p_N − p_ref| over the test rollouts",
+       [](const M& m) { return real(m.terminal_mean); },
+       [](M& m, const FieldValue& v) { m.terminal_mean = as_real(v); }},
+      {"terminal_distance_std", "m", "population std of |p_N − p_ref| over the test rollouts",
+       [](const M& m) { return real(m.terminal_std); },
+       [](M& m, const FieldValue& v) { m.terminal_std = as_real(v); }},
+      {"test_diverged", "", "test rollouts that diverged (left out of the means)",
+       [](const M& m) { return count(m.test_diverged); },
+       [](M& m, const FieldValue& v) { m.test_diverged = as_int(v); }},
+      {"batch_diverged", "", "batch rollouts that diverged",
+       [](const M& m) { return count(m.batch_diverged); },
+       [](M& m, const FieldValue& v) { m.batch_diverged = as_int(v); }},
+      {"batch_failed", "", "batch rollouts the real system did not deliver",
+       [](const M& m) { return count(m.batch_failed); },
+       [](M& m, const FieldValue& v) { m.batch_failed = as_int(v); }},
+      {"trust_radius_used", "", "δ of the final attempt (accepted or last tried)",
+       [](const M& m) { return real(fin(m).radius); }, nullptr, true},
+      {"trust_radius_next", "", "δ for the next update",
+       [](const M& m) { return real(m.update_summary.radius_next); },
+       [](M& m, const FieldValue& v) { m.update_summary.radius_next = as_real(v); }, true},
+      {"step_norm_inf", "", "|θ̂|∞ of the applied step (0: none)",
+       [](const M& m) { return real(m.update_summary.step_norm_inf); },
+       [](M& m, const FieldValue& v) { m.update_summary.step_norm_inf = as_real(v); }, true},
+      {"accepted", "", "1 when a step was applied",
+       [](const M& m) -> FieldValue { return m.update_summary.accepted(); }, nullptr, true},
+      {"reoptimizations", "", "attempts after the first",
+       [](const M& m) {
+         return count(std::max<long long>(0, static_cast<long long>(m.update_summary.attempts.size()) - 1));
+       },
+       nullptr, true},
+      {"qp_status", "", "QP status of the final attempt (solved, max_iterations, infeasible, not_finite, failed)",
+       [](const M& m) -> FieldValue { return to_string(fin(m).qp_status); }, nullptr, true},
+      {"qp_iterations", "", "QP iterations summed over the attempts",
+       [](const M& m) { return count(m.update_summary.total_qp_iterations()); }, nullptr, true},
+      {"qp_active_rows", "", "state/input rows active at the final attempt's solution",
+       [](const M& m) { return count(fin(m).qp_active_rows); }, nullptr, true},
+      {"qp_active_bounds", "", "entries of θ̂ at the trust-region bound in the final attempt",
+       [](const M& m) { return count(fin(m).qp_active_bounds); }, nullptr, true},
+      {"measured_cost", "", "q(0): the batch's mean cost from the task's start",
+       [](const M& m) { return real(m.update_summary.measured_cost); },
+       [](M& m, const FieldValue& v) { m.update_summary.measured_cost = as_real(v); }, true},
+      {"predicted_cost", "", "q(θ̂) of the final attempt",
+       [](const M& m) { return real(fin(m).predicted_cost); }, nullptr, true},
+      {"hybrid_cost", "", "J of the hybrid rollouts at the final attempt's step",
+       [](const M& m) { return real(fin(m).hybrid_cost); }, nullptr, true},
+      {"hybrid_start_cost", "", "J of the hybrid rollouts at θ̂ = 0",
+       [](const M& m) { return real(m.update_summary.hybrid_start_cost); },
+       [](M& m, const FieldValue& v) { m.update_summary.hybrid_start_cost = as_real(v); }, true},
+      {"ratio", "", "ρ of the final attempt",
+       [](const M& m) { return real(fin(m).ratio); }, nullptr, true},
+      {"update_seconds", "s", "wall time of the update",
+       [](const M& m) { return real(m.update_summary.total_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.total_seconds = as_real(v); }, true, true},
+      {"linearization_seconds", "s", "Jacobians of f_A and h (share of the parallel wall time)",
+       [](const M& m) { return real(m.update_summary.linearization_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.linearization_seconds = as_real(v); }, true, true},
+      {"lifted_seconds", "s", "lifted recursion (share of the parallel wall time)",
+       [](const M& m) { return real(m.update_summary.lifted_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.lifted_seconds = as_real(v); }, true, true},
+      {"qp_build_seconds", "s", "quadratic model and damping",
+       [](const M& m) { return real(m.update_summary.qp_build_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.qp_build_seconds = as_real(v); }, true, true},
+      {"qp_solve_seconds", "s", "QP factorization and solves",
+       [](const M& m) { return real(m.update_summary.qp_solve_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.qp_solve_seconds = as_real(v); }, true, true},
+      {"check_seconds", "s", "hybrid rollouts",
+       [](const M& m) { return real(m.update_summary.check_seconds); },
+       [](M& m, const FieldValue& v) { m.update_summary.check_seconds = as_real(v); }, true, true},
+      {"rollout_seconds", "s", "wall time of the batch rollouts",
+       [](const M& m) { return real(m.rollout_seconds); },
+       [](M& m, const FieldValue& v) { m.rollout_seconds = as_real(v); }, true, true},
+      {"test_seconds", "s", "wall time of the test rollouts",
+       [](const M& m) { return real(m.test_seconds); },
+       [](M& m, const FieldValue& v) { m.test_seconds = as_real(v); }, false, true},
+      {"outcome", "", "none, accepted, rejected, step_undone, all_diverged, no_usable_batch",
+       [](const M& m) -> FieldValue { return std::string(to_string(m.update_summary.outcome)); },
+       [](M& m, const FieldValue& v) { m.update_summary.outcome = enum_from(v, &update_outcome_from); }, true},
+      {"attempt_outcomes", "", "outcome of each attempt in order, joined by >",
+       [](const M& m) -> FieldValue { return attempt_chain(m.update_summary); }, nullptr, true},
+      {"delivery_failure", "", "why the first undelivered batch rollout failed (empty: none)",
+       [](const M& m) -> FieldValue { return m.delivery_failure; },
+       [](M& m, const FieldValue& v) { m.delivery_failure = std::get<std::string>(v); }},
+  };
+  return fields;
+}
+
+const std::vector<Field<A>>& attempt_fields() {
+  static const std::vector<Field<A>> fields = {
+      {"radius", "", "δ of this attempt", [](const A& a) { return real(a.radius); },
+       [](A& a, const FieldValue& v) { a.radius = as_real(v); }},
+      {"qp_status", "", "solved, max_iterations, infeasible, not_finite, failed",
+       [](const A& a) -> FieldValue { return to_string(a.qp_status); },
+       [](A& a, const FieldValue& v) { a.qp_status = enum_from(v, &qp_status_from); }},
+      {"qp_iterations", "", "QP iterations", [](const A& a) { return count(a.qp_iterations); },
+       [](A& a, const FieldValue& v) { a.qp_iterations = as_int(v); }},
+      {"qp_active_rows", "", "rows active at the solution", [](const A& a) { return count(a.qp_active_rows); },
+       [](A& a, const FieldValue& v) { a.qp_active_rows = as_int(v); }},
+      {"qp_active_bounds", "", "entries of θ̂ at the bound", [](const A& a) { return count(a.qp_active_bounds); },
+       [](A& a, const FieldValue& v) { a.qp_active_bounds = as_int(v); }},
+      {"predicted_cost", "", "q(θ̂)", [](const A& a) { return real(a.predicted_cost); },
+       [](A& a, const FieldValue& v) { a.predicted_cost = as_real(v); }},
+      {"hybrid_cost", "", "J of the hybrid rollouts at θ + θ̂", [](const A& a) { return real(a.hybrid_cost); },
+       [](A& a, const FieldValue& v) { a.hybrid_cost = as_real(v); }},
+      {"ratio", "", "ρ = (J_hyb(0) − J_hyb(θ̂)) / (q(0) − q(θ̂))", [](const A& a) { return real(a.ratio); },
+       [](A& a, const FieldValue& v) { a.ratio = as_real(v); }},
+      {"outcome", "", "accepted, qp_unsolved, no_predicted_decrease, ratio_below_accept, hybrid_violates_constraints",
+       [](const A& a) -> FieldValue { return std::string(to_string(a.outcome)); },
+       [](A& a, const FieldValue& v) { a.outcome = enum_from(v, &attempt_outcome_from); }},
+  };
+  return fields;
+}
 
 json trial_state_to_json(const TrialState& s) {
   json j;
   j["format"] = "hygipo-checkpoint";
-  j["version"] = 1;
+  j["version"] = kCheckpointVersion;
   j["trial"] = s.trial;
   j["seed"] = s.seed;
   j["completed_updates"] = s.completed_updates;
-  j["finished"] = s.finished;
-  j["stop_reason"] = s.stop_reason;
+  j["termination"] = to_string(s.termination);
   j["theta"] = vec(s.theta);
   j["previous_theta"] = vec(s.previous_theta);
   j["training_rng"] = s.training_rng.state();
   j["consecutive_failures"] = s.consecutive_failures;
+  j["trust_radius"] = num(s.trust_radius);
   j["test_references"] = json::array();
   for (const auto& r : s.test_references) j["test_references"].push_back(vec(r));
-  j["learner"]["radius"] = num(s.learner.radius);
-  j["learner"]["last_batch_cost"] = num(s.learner.last_batch_cost);
-  j["learner"]["replay"] = json::array();
-  for (const auto& e : s.learner.replay) {
-    json b = json::array();
-    for (const auto& t : e.batch) b.push_back(traj_json(t));
-    j["learner"]["replay"].push_back({{"theta", vec(e.theta)}, {"batch", b}});
-  }
   j["history"] = json::array();
-  for (const auto& m : s.history)
-    j["history"].push_back({{"update", m.update},
-                            {"samples", m.samples},
-                            {"learning_cost", num(m.learning_cost)},
-                            {"test_cost", num(m.test_cost)},
-                            {"terminal_mean", num(m.terminal_mean)},
-                            {"terminal_std", num(m.terminal_std)},
-                            {"test_diverged", m.test_diverged},
-                            {"batch_diverged", m.batch_diverged},
-                            {"batch_failed", m.batch_failed},
-                            {"rollout_seconds", m.rollout_seconds},
-                            {"test_seconds", m.test_seconds},
-                            {"record", record_json(m.update_record)}});
+  for (const auto& m : s.history) {
+    json h = fields_to_json(metric_fields(), m);
+    h["attempts"] = json::array();
+    for (const Attempt& a : m.update_summary.attempts) h["attempts"].push_back(fields_to_json(attempt_fields(), a));
+    j["history"].push_back(std::move(h));
+  }
   return j;
 }
 
 TrialState trial_state_from_json(const json& j, const std::string& source) {
-  try {
-    if (j.at("format") != "hygipo-checkpoint" || j.at("version") != 1)
-      throw InputError("checkpoint " + source + ": not a hygipo-checkpoint version 1 file");
-    TrialState s;
-    s.trial = j.at("trial");
-    s.seed = j.at("seed");
-    s.completed_updates = j.at("completed_updates");
-    s.finished = j.at("finished");
-    s.stop_reason = j.at("stop_reason");
-    s.theta = to_vec(j.at("theta"));
-    s.previous_theta = to_vec(j.at("previous_theta"));
-    s.training_rng.set_state(j.at("training_rng").get<Rng::State>());
-    s.consecutive_failures = j.at("consecutive_failures");
-    for (const auto& r : j.at("test_references")) s.test_references.push_back(to_vec(r));
-    s.learner.radius = to_num(j.at("learner").at("radius"));
-    s.learner.last_batch_cost = to_num(j.at("learner").at("last_batch_cost"));
-    for (const auto& e : j.at("learner").at("replay")) {
-      LearnerState::ReplayEntry entry;
-      entry.theta = to_vec(e.at("theta"));
-      for (const auto& t : e.at("batch")) entry.batch.push_back(traj_from(t));
-      s.learner.replay.push_back(std::move(entry));
-    }
-    for (const auto& h : j.at("history")) {
-      IterationMetrics m;
-      m.update = h.at("update");
-      m.samples = h.at("samples");
-      m.learning_cost = to_num(h.at("learning_cost"));
-      m.test_cost = to_num(h.at("test_cost"));
-      m.terminal_mean = to_num(h.at("terminal_mean"));
-      m.terminal_std = to_num(h.at("terminal_std"));
-      m.test_diverged = h.at("test_diverged");
-      m.batch_diverged = h.at("batch_diverged");
-      m.batch_failed = h.value("batch_failed", 0);
-      m.rollout_seconds = h.at("rollout_seconds");
-      m.test_seconds = h.at("test_seconds");
-      m.update_record = record_from(h.at("record"));
-      s.history.push_back(m);
-    }
-    return s;
-  } catch (const json::exception& e) {
-    throw InputError("checkpoint " + source + ": malformed (" + std::string(e.what()) +
-                     "); restore it from a backup or start a new run");
+  if (!j.is_object() || j.value("format", "") != "hygipo-checkpoint")
+    bad(source, "the file", "is not a hygipo checkpoint");
+  const auto version = j.find("version");
+  if (version == j.end() || !version->is_number_integer() || *version != kCheckpointVersion)
+    throw InputError("checkpoint " + source + ": format version " +
+                     (version == j.end() ? std::string("(none)") : version->dump()) +
+                     ", this hygipo reads version " + std::to_string(kCheckpointVersion) +
+                     " only (version 1 held options that were removed); start a new run, or "
+                     "finish this one with the hygipo that wrote it");
+  auto at = [&](const char* key) -> const json& {
+    const auto it = j.find(key);
+    if (it == j.end()) bad(source, key, "is missing");
+    return *it;
+  };
+  TrialState s;
+  s.trial = static_cast<int>(to_count(at("trial"), source, "trial"));
+  if (!at("seed").is_number_unsigned()) bad(source, "seed", "must be a non-negative integer");
+  s.seed = at("seed").get<std::uint64_t>();
+  s.completed_updates = static_cast<int>(to_count(at("completed_updates"), source, "completed_updates"));
+  if (!at("termination").is_string() || !trial_termination_from(at("termination").get<std::string>()))
+    bad(source, "termination", "must be one of running, completed, consecutive_failures");
+  s.termination = *trial_termination_from(at("termination").get<std::string>());
+  s.theta = to_finite_vec(at("theta"), source, "theta");
+  if (s.theta.size() == 0) bad(source, "theta", "must not be empty");
+  s.previous_theta = to_finite_vec(at("previous_theta"), source, "previous_theta");
+  if (s.previous_theta.size() != 0 && s.previous_theta.size() != s.theta.size())
+    bad(source, "previous_theta", "must be empty or as long as theta");
+  const json& rng = at("training_rng");
+  if (!rng.is_array() || rng.size() != 4) bad(source, "training_rng", "must be an array of 4 integers");
+  Rng::State st{};
+  for (size_t i = 0; i < 4; ++i) {
+    if (!rng[i].is_number_unsigned()) bad(source, "training_rng", "must hold non-negative integers");
+    st[i] = rng[i].get<std::uint64_t>();
   }
+  if (st[0] == 0 && st[1] == 0 && st[2] == 0 && st[3] == 0)
+    bad(source, "training_rng", "is all zero (not a state the generator can reach)");
+  s.training_rng.set_state(st);
+  s.consecutive_failures = static_cast<int>(to_count(at("consecutive_failures"), source, "consecutive_failures"));
+  s.trust_radius = to_num(at("trust_radius"), source, "trust_radius");
+  if (!(s.trust_radius > 0 && std::isfinite(s.trust_radius))) bad(source, "trust_radius", "must be a positive number");
+  const json& refs = at("test_references");
+  if (!refs.is_array() || refs.empty()) bad(source, "test_references", "must be a non-empty array");
+  for (size_t i = 0; i < refs.size(); ++i) {
+    s.test_references.push_back(to_finite_vec(refs[i], source, "test_references[" + std::to_string(i) + "]"));
+    if (s.test_references.back().size() != s.test_references.front().size() || s.test_references.back().size() == 0)
+      bad(source, "test_references[" + std::to_string(i) + "]", "must be as long as the others and not empty");
+  }
+  const json& hist = at("history");
+  if (!hist.is_array() || hist.empty()) bad(source, "history", "must be a non-empty array");
+  for (size_t i = 0; i < hist.size(); ++i) {
+    const std::string where = "history[" + std::to_string(i) + "]";
+    IterationMetrics m;
+    fields_from_json(metric_fields(), hist[i], m, source, where);
+    const auto a = hist[i].find("attempts");
+    if (a == hist[i].end() || !a->is_array()) bad(source, where + ".attempts", "must be an array");
+    for (size_t k = 0; k < a->size(); ++k) {
+      Attempt att;
+      fields_from_json(attempt_fields(), (*a)[k], att, source, where + ".attempts[" + std::to_string(k) + "]");
+      m.update_summary.attempts.push_back(att);
+    }
+    if (m.update != static_cast<int>(i)) bad(source, where + ".update", "must equal its position in the history");
+    s.history.push_back(std::move(m));
+  }
+  if (s.completed_updates + 1 != static_cast<int>(s.history.size()))
+    bad(source, "completed_updates", "must equal the number of updates in the history");
+  return s;
 }
 
 std::string metrics_csv(const TrialState& s) {
-  std::ostringstream o;
-  o << std::setprecision(10);
-  o << "update,samples,learning_cost,test_cost,terminal_distance_mean,terminal_distance_std,"
-       "test_diverged,batch_diverged,batch_failed,trust_radius_used,trust_radius_next,step_norm_inf,accepted,"
-       "reoptimizations,qp_status,qp_iterations,qp_active_rows,qp_active_bounds,measured_cost,predicted_cost,"
-       "hybrid_cost,hybrid_start_cost,ratio,update_seconds,linearization_seconds,lifted_seconds,qp_build_seconds,"
-       "qp_solve_seconds,check_seconds,rollout_seconds,test_seconds,event\n";
+  std::string out;
+  for (const auto& f : metric_fields()) out += (out.empty() ? "" : ",") + std::string(f.name);
+  out += '\n';
   for (const auto& m : s.history) {
-    const auto& r = m.update_record;
-    const bool has = m.update > 0;
-    auto f = [&](double x) -> std::string {
-      if (!has) return "";
-      std::ostringstream t;
-      t << std::setprecision(10) << x;
-      return t.str();
-    };
-    std::string event = r.event;
-    for (char& c : event)
-      if (c == ',' || c == '\n') c = ';';
-    o << m.update << ',' << m.samples << ',' << (has ? f(m.learning_cost) : "") << ','
-      << m.test_cost << ',' << m.terminal_mean << ',' << m.terminal_std << ',' << m.test_diverged
-      << ',' << m.batch_diverged << ',' << m.batch_failed << ',' << f(r.radius_used) << ',' << (has ? f(r.radius_next) : "")
-      << ',' << f(r.step_norm_inf) << ',' << (has ? (r.accepted ? "1" : "0") : "") << ','
-      << (has ? std::to_string(r.reoptimizations) : "") << ',' << (has ? r.qp_status : "") << ','
-      << (has ? std::to_string(r.qp_iterations) : "") << ','
-      << (has ? std::to_string(r.qp_active_rows) : "") << ','
-      << (has ? std::to_string(r.qp_active_bounds) : "") << ',' << f(r.measured_cost) << ','
-      << f(r.predicted_cost) << ',' << f(r.hybrid_cost) << ',' << f(r.hybrid_start_cost) << ','
-      << f(r.ratio) << ','
-      << f(r.total_seconds) << ',' << f(r.linearization_seconds) << ',' << f(r.lifted_seconds)
-      << ',' << f(r.qp_build_seconds) << ',' << f(r.qp_solve_seconds) << ','
-      << f(r.check_seconds) << ',' << f(m.rollout_seconds) << ',' << m.test_seconds << ','
-      << event << '\n';
+    bool first = true;
+    for (const auto& f : metric_fields()) {
+      if (!first) out += ',';
+      first = false;
+      if (!(f.update_only && m.update == 0)) out += csv_text(f.get(m));
+    }
+    out += '\n';
   }
-  return o.str();
+  return out;
+}
+
+std::string fields_markdown() {
+  return "Columns of `trial_S/metrics.csv` and entries of a checkpoint's `history` (derived "
+         "columns are computed from the attempts and not stored):\n\n" +
+         markdown_table(metric_fields()) +
+         "\nEntries of each `history[i].attempts[j]` (one per trust radius tried):\n\n" +
+         markdown_table(attempt_fields());
+}
+
+std::string describe_update(const IterationMetrics& m) {
+  const UpdateSummary& u = m.update_summary;
+  std::string s(to_string(u.outcome));
+  if (u.attempts.size() > 1) s += " after " + attempt_chain(u);
+  if (m.batch_diverged > 0) s += "; " + std::to_string(m.batch_diverged) + " diverged rollout(s)";
+  if (m.batch_failed > 0)
+    s += "; " + std::to_string(m.batch_failed) + " rollout(s) not delivered (first: " + m.delivery_failure + ")";
+  return s;
 }
 
 std::string trajectory_csv(const Trajectory& traj, const Matrix& outputs, double dt,

@@ -1,3 +1,7 @@
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -19,16 +23,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
-
-/// The physical part of a trajectory (the learner's states may carry extra entries: the
-/// lagged wrench of LaggedWrenchDynamics, the pending command of DelayedCommandModel).
-Trajectory physical_part(const Trajectory& t, int n) {
-  if (t.states.rows() == n) return t;
-  Trajectory p = t;
-  p.states = t.states.topRows(n);
-  p.reference = t.reference.head(n);
-  return p;
-}
 
 const std::vector<std::string>& state_names() {
   static const std::vector<std::string> names{"px",  "py",  "pz",  "r00", "r01", "r02",
@@ -110,7 +104,8 @@ json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkCo
   s["final_samples"] = fsamples;
   s["stopped_early"] = json::array();
   for (const auto& t : trials)
-    if (!t.stop_reason.empty()) s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_reason}});
+    if (t.termination == TrialTermination::ConsecutiveFailures)
+      s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_message()}});
   s["wall_seconds_this_process"] = wall_seconds;
   if (cfg.real_system == "hardware")
     s["paper_reference"] = {{"hardware_terminal_distance", {{"mean", 0.12}}}};  // Sec. VI
@@ -122,8 +117,7 @@ json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkCo
   return s;
 }
 
-void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
-                         const quad::Benchmark& bench, const fs::path& dir) {
+void write_trial_outputs(const TrialState& s, const quad::Benchmark& bench, const fs::path& dir) {
   write_policy_file((dir / "final_policy.json").string(), *bench.policy, s.theta);
   std::ostringstream wp;
   wp << std::setprecision(17) << "index,x,y,z\n";
@@ -131,20 +125,34 @@ void write_trial_outputs(const TrialState& s, const TrialRunner& runner,
     wp << i << ',' << s.test_references[i][0] << ',' << s.test_references[i][1] << ','
        << s.test_references[i][2] << '\n';
   write_text_file_atomic((dir / "test_waypoints.csv").string(), wp.str());
-  // Fig. 3 style: the final policy on the first 15 test waypoints.
-  const size_t shown = std::min<size_t>(15, s.test_references.size());
-  std::vector<Vector> refs(s.test_references.begin(), s.test_references.begin() + static_cast<long>(shown));
-  // The rollouts of the last test evaluation (same seeds), so the plot shows what was scored.
-  const std::vector<Trajectory> trajs = runner.rollouts(
-      s.theta, refs, TrialRunner::rollout_seed_base(s.seed, s.completed_updates, 1));
+}
+
+/// Fig. 3 style: the scored test rollouts of an evaluation point on the first 15 test
+/// waypoints (the very trajectories that were scored; nothing is flown again).
+void write_test_trajectories(const TrialState& s, const std::vector<Trajectory>& tests,
+                             const quad::Benchmark& bench, const fs::path& dir) {
+  const size_t shown = std::min<size_t>(15, tests.size());
   std::string csv = trajectory_header(true);
-  const double dt = bench.command_period;
-  for (size_t i = 0; i < trajs.size(); ++i) {
-    const Trajectory tr = physical_part(trajs[i], bench.physical_state_dim);
-    csv += trajectory_csv(tr, policy_outputs(*bench.policy, s.theta, tr), dt, true,
-                          static_cast<int>(i));
-  }
+  for (size_t i = 0; i < shown; ++i)
+    csv += trajectory_csv(tests[i], policy_outputs(*bench.policy, s.theta, tests[i]),
+                          bench.command_period, true, static_cast<int>(i));
   write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
+}
+
+/// Runs the plot script on a finished run directory, with an argument vector (never a shell
+/// string: the directory name is user input). Returns the script's exit status.
+int run_plot_script(const fs::path& dir) {
+  const char* env = std::getenv("HYGIPO_PYTHON");
+  const std::string python = env ? env : HYGIPO_PYTHON;
+  const std::string script = HYGIPO_PLOT_SCRIPT, target = dir.string();
+  std::vector<char*> argv{const_cast<char*>(python.c_str()), const_cast<char*>(script.c_str()),
+                          const_cast<char*>(target.c_str()), nullptr};
+  pid_t pid = 0;
+  if (posix_spawnp(&pid, python.c_str(), nullptr, nullptr, argv.data(), environ) != 0) return 127;
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0)
+    if (errno != EINTR) return 127;
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
 }
 
 bool directory_has_files(const fs::path& p) {
@@ -216,8 +224,6 @@ int run_train(const TrainOptions& o) {
   set_blas_threads(cfg.trial.threads);
 
   const quad::Benchmark bench = quad::make_benchmark(cfg);
-  TrialRunner runner(bench.nominal, bench.learner_policy, bench.real, bench.task, bench.waypoints,
-                     cfg.learner, cfg.trial);
   std::vector<TrialState> states;
   int updates_this_process = 0;
   for (int trial = 0; trial < cfg.trials; ++trial) {
@@ -229,12 +235,15 @@ int run_train(const TrainOptions& o) {
       s = trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
     } else {
       s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
-                              *bench.test_waypoints, cfg.trial.test_references);
+                              *bench.test_waypoints, cfg.trial.test_references,
+                              cfg.learner.trust_region);
     }
-    if (!s.finished) {
-      TrialRunner trial_runner(bench.nominal, bench.learner_policy, bench.real, bench.task,
+    if (!s.finished()) {
+      TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,
                                bench.waypoints, cfg.learner, cfg.trial);
-      trial_runner.run(s, [&](const TrialState& st) {
+      trial_runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
+        // The trajectories first: once the checkpoint says "finished" they are never flown again.
+        if (st.finished()) write_test_trajectories(st, tests, bench, tdir);
         write_text_file_atomic(ckpt.string(), trial_state_to_json(st).dump() + "\n");
         write_text_file_atomic((tdir / "metrics.csv").string(), metrics_csv(st));
         const IterationMetrics& m = st.history.back();
@@ -246,20 +255,20 @@ int run_train(const TrainOptions& o) {
                << m.terminal_mean << " ± " << m.terminal_std << " m  test cost "
                << std::setprecision(2) << m.test_cost;
           if (m.update > 0)
-            line << "  radius " << std::setprecision(4) << m.update_record.radius_used << "  "
-                 << format_seconds(m.update_record.total_seconds);
-          if (!m.update_record.event.empty()) line << "  [" << m.update_record.event << "]";
+            line << "  radius " << std::setprecision(4) << m.update_summary.final_attempt().radius
+                 << "  " << format_seconds(m.update_summary.total_seconds) << "  ["
+                 << describe_update(m) << "]";
           std::cout << line.str() << std::endl;
         }
         if (m.update > 0) ++updates_this_process;
         if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
-            !(st.finished))
+            !st.finished())
           throw StopRequested{};
       });
     }
-    if (!s.stop_reason.empty())
-      std::cerr << "hygipo: trial " << trial << ": " << s.stop_reason << "\n";
-    write_trial_outputs(s, runner, bench, tdir);
+    if (!s.stop_message().empty())
+      std::cerr << "hygipo: trial " << trial << ": " << s.stop_message() << "\n";
+    write_trial_outputs(s, bench, tdir);
     states.push_back(std::move(s));
     if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
         trial + 1 < cfg.trials)
@@ -273,13 +282,9 @@ int run_train(const TrainOptions& o) {
             << " ± " << summary["final_terminal_distance"]["std"].get<double>() << " m after "
             << states.front().history.back().samples << " samples; wrote " << dir.string() << " ("
             << format_seconds(wall) << ")" << std::endl;
-  if (!o.no_plots) {
-    const std::string py = std::getenv("HYGIPO_PYTHON") ? std::getenv("HYGIPO_PYTHON") : HYGIPO_PYTHON;
-    const std::string cmd = "\"" + py + "\" \"" + HYGIPO_PLOT_SCRIPT + "\" \"" + dir.string() + "\"";
-    if (std::system(cmd.c_str()) != 0)
-      std::cerr << "hygipo: warning: plotting failed; results are complete. Retry with: " << cmd
-                << "\n";
-  }
+  if (!o.no_plots && run_plot_script(dir) != 0)
+    std::cerr << "hygipo: warning: plotting failed; results are complete. Retry with: "
+              << HYGIPO_PLOT_SCRIPT << " " << dir.string() << "\n";
   return 0;
 }
 
@@ -301,18 +306,13 @@ int run_rollout(const RolloutOptions& o) {
   const Eigen::Vector3d p(o.waypoint[0], o.waypoint[1], o.waypoint[2]);
   const Vector ref = quad::waypoint_reference(p);
   // real: the config's real system (plain model, hardware-like simulator or external process);
-  // nominal: f_A at the command rate (with the motor lag and command delay it models).
+  // nominal: f_A at the command rate.
   const Trajectory tr =
       o.system == "real"
-          ? physical_part(bench.real->rollout_seeded(*bench.learner_policy, pf.theta,
-                                                     bench.task.initial_state, ref,
-                                                     bench.task.horizon, o.seed),
-                          bench.physical_state_dim)
-          : physical_part(ModelRealSystem(bench.nominal)
-                              .rollout(*bench.learner_policy, pf.theta, bench.task.initial_state,
-                                       ref,
-                                       bench.task.horizon),
-                          bench.physical_state_dim);
+          ? bench.real->rollout_seeded(*bench.policy, pf.theta, bench.task.initial_state, ref,
+                                       bench.task.horizon, o.seed)
+          : ModelRealSystem(bench.nominal)
+                .rollout(*bench.policy, pf.theta, bench.task.initial_state, ref, bench.task.horizon);
   if (!tr.failure.empty()) throw std::runtime_error("the real system failed: " + tr.failure);
   const std::string csv =
       trajectory_header(false) +

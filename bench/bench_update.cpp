@@ -34,22 +34,26 @@ struct Fixture {
 /// The first update of a seed-0 training run (the learner itself taking the steps) whose QP
 /// has state-constraint rows active, with the policy, batch and learner state (trust radius)
 /// it starts from. `update` is its number (1-based).
+UpdateProblem problem_of(const Fixture& f) {
+  return UpdateProblem{f.bench.nominal, f.bench.policy, f.bench.task, f.config.learner, {}};
+}
+
 struct ConstrainedFixture : Fixture {
-  LearnerState learner_state;
+  double start_radius = 0;
   int update = 0;
   explicit ConstrainedFixture(int threads) : Fixture(threads) {
-    Learner learner(bench.nominal, bench.policy, bench.task, config.learner);
+    Learner learner(problem_of(*this), 4);
     Rng wrng(0, 2);
     for (int u = 1; u <= 25; ++u) {
       batch.clear();
       for (int i = 0; i < 4; ++i)
         batch.push_back(bench.real->rollout(*bench.policy, theta, bench.task.initial_state,
                                             bench.waypoints->sample(wrng), bench.task.horizon));
-      const LearnerState before = learner.state();
+      const double before = learner.trust_region().radius();
       Vector next = theta;
-      const UpdateRecord rec = learner.update(batch, next);
-      if (rec.qp_active_rows > 0) {
-        learner_state = before;
+      const UpdateSummary rec = learner.update(batch, next);
+      if (rec.final_attempt().qp_active_rows > 0) {
+        start_radius = before;
         update = u;
         return;
       }
@@ -59,12 +63,12 @@ struct ConstrainedFixture : Fixture {
   }
 };
 
-void run_update_benchmark(benchmark::State& state, const Fixture& f, const LearnerState* start) {
+void run_update_benchmark(benchmark::State& state, const Fixture& f, const double* start_radius) {
   const int threads = f.config.learner.threads;
   double lin = 0, lifted = 0, build = 0, solve = 0, check = 0, rollout = 0;
   for (auto _ : state) {
-    Learner learner(f.bench.nominal, f.bench.policy, f.bench.task, f.config.learner);
-    if (start) learner.restore(*start);
+    Learner learner(problem_of(f), 4);
+    if (start_radius) learner.trust_region().restore(*start_radius);
     Vector theta = f.theta;
     auto t0 = std::chrono::steady_clock::now();
     std::vector<Trajectory> batch(4);
@@ -73,17 +77,17 @@ void run_update_benchmark(benchmark::State& state, const Fixture& f, const Learn
       batch[i] = f.bench.real->rollout(*f.bench.policy, theta, f.bench.task.initial_state,
                                        f.batch[i].reference, f.bench.task.horizon);
     rollout += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    UpdateRecord rec = learner.update(batch, theta);
+    const UpdateSummary rec = learner.update(batch, theta);
     lin += rec.linearization_seconds;
     lifted += rec.lifted_seconds;
     build += rec.qp_build_seconds;
     solve += rec.qp_solve_seconds;
     check += rec.check_seconds;
-    state.counters["qp_iter"] = rec.qp_iterations;
-    state.counters["active_rows"] = rec.qp_active_rows;
-    state.counters["active_bounds"] = rec.qp_active_bounds;
-    state.counters["reopt"] = rec.reoptimizations;
-    state.counters["ratio"] = rec.ratio;
+    state.counters["qp_iter"] = rec.total_qp_iterations();
+    state.counters["active_rows"] = rec.final_attempt().qp_active_rows;
+    state.counters["active_bounds"] = rec.final_attempt().qp_active_bounds;
+    state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
+    state.counters["ratio"] = rec.final_attempt().ratio;
     benchmark::DoNotOptimize(theta.data());
   }
   const double it = static_cast<double>(state.iterations());
@@ -103,7 +107,7 @@ BENCHMARK(BM_FullUpdate)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseReal
 /// The first update of a training run with state-constraint rows active in the QP.
 void BM_FullUpdateConstrained(benchmark::State& state) {
   const ConstrainedFixture f(static_cast<int>(state.range(0)));
-  run_update_benchmark(state, f, &f.learner_state);
+  run_update_benchmark(state, f, &f.start_radius);
   state.counters["update"] = f.update;
 }
 BENCHMARK(BM_FullUpdateConstrained)

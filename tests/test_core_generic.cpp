@@ -31,13 +31,27 @@ struct Scenario {
   }
 };
 
+UpdateProblem problem(const Scenario& s, std::vector<Vector> regularization_refs = {}) {
+  return UpdateProblem{s.nominal, s.policy, s.task, s.learner, std::move(regularization_refs)};
+}
+
+TrialState initial_state(const Scenario& s, std::uint64_t seed) {
+  return initial_trial_state(0, seed, *s.policy, *s.refs, s.trial.test_references,
+                             s.learner.trust_region);
+}
+
+const auto ignore_checkpoint = [](const TrialState&, const std::vector<Trajectory>&) {};
+
 TEST(GenericCore, DoubleIntegratorLearnsUnderMismatch) {
   Scenario s;
   auto real = std::make_shared<ModelRealSystem>(s.real_model);
   TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
-  TrialState st = initial_trial_state(0, 3, *s.policy, *s.refs, s.trial.test_references);
+  TrialState st = initial_state(s, 3);
   int checkpoints = 0;
-  runner.run(st, [&](const TrialState&) { ++checkpoints; });
+  runner.run(st, [&](const TrialState&, const std::vector<Trajectory>& tests) {
+    ++checkpoints;
+    EXPECT_EQ(tests.size(), st.test_references.size());  // the scored rollouts come along
+  });
   ASSERT_EQ(st.history.size(), 16u);
   EXPECT_EQ(checkpoints, 16);
   EXPECT_EQ(st.history.back().samples, 60);
@@ -75,13 +89,17 @@ TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   // rollouts of batch 2 and the whole batch 3 (calls 20–23) diverge.
   auto real = std::make_shared<FlakySystem>(s.real_model, 13, 2);
   TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
-  TrialState st = initial_trial_state(0, 1, *s.policy, *s.refs, s.trial.test_references);
-  ASSERT_NO_THROW(runner.run(st, [](const TrialState&) {}));
+  TrialState st = initial_state(s, 1);
+  ASSERT_NO_THROW(runner.run(st, ignore_checkpoint));
   ASSERT_EQ(st.history.size(), 7u);
   EXPECT_EQ(st.history[2].batch_diverged, 2);
-  EXPECT_NE(st.history[2].update_record.event.find("diverged"), std::string::npos);
+  // Batch 2 diverged after the accepted step 1: that step is undone; batch 3 diverged whole
+  // with no step left to undo.
+  ASSERT_EQ(st.history[1].update_summary.outcome, UpdateOutcome::Accepted);
+  EXPECT_EQ(st.history[2].update_summary.outcome, UpdateOutcome::StepUndone);
+  EXPECT_LT(st.history[2].update_summary.radius_next, st.history[1].update_summary.radius_next);
   EXPECT_TRUE(st.theta.allFinite());
-  EXPECT_TRUE(st.stop_reason.empty());
+  EXPECT_EQ(st.termination, TrialTermination::Completed);
 }
 
 TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
@@ -94,14 +112,20 @@ TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
   s.learner.trust_region.max_reoptimizations = 1;
   auto real = std::make_shared<ModelRealSystem>(s.real_model);
   TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
-  TrialState st = initial_trial_state(0, 1, *s.policy, *s.refs, s.trial.test_references);
+  TrialState st = initial_state(s, 1);
   const Vector theta0 = st.theta;
-  ASSERT_NO_THROW(runner.run(st, [](const TrialState&) {}));
+  ASSERT_NO_THROW(runner.run(st, ignore_checkpoint));
   EXPECT_EQ(st.history.size(), 4u);  // stopped after 3 consecutive failures
-  EXPECT_FALSE(st.stop_reason.empty());
+  EXPECT_EQ(st.termination, TrialTermination::ConsecutiveFailures);
+  EXPECT_FALSE(st.stop_message().empty());
   EXPECT_EQ(st.theta, theta0);       // no unsolved step was applied
-  EXPECT_LT(st.learner.radius, s.learner.trust_region.initial_radius);
-  EXPECT_NE(st.history[1].update_record.qp_status, "solved");
+  EXPECT_LT(st.trust_radius, s.learner.trust_region.initial_radius);
+  const UpdateSummary& u = st.history[1].update_summary;
+  EXPECT_EQ(u.outcome, UpdateOutcome::Rejected);
+  ASSERT_EQ(u.attempts.size(), 2u);  // first radius and one tightened re-solve
+  EXPECT_EQ(u.attempts[0].outcome, AttemptOutcome::QpUnsolved);
+  EXPECT_EQ(u.attempts[0].qp_status, QpStatus::MaxIterations);
+  EXPECT_DOUBLE_EQ(u.attempts[1].radius, u.attempts[0].radius * s.learner.trust_region.shrink_factor);
 }
 
 /// A batch of real rollouts whose starts miss the task's start by `scatter`·(fixed offsets).
@@ -130,22 +154,22 @@ TEST(GenericCore, StartCorrectionMovesTheBatchToTheTaskStart) {
   const Vector theta0 = s.policy->initial_parameters(rng) * 2.0;
   s.learner.start_correction = false;
   {
-    Learner learner(s.nominal, s.policy, s.task, s.learner);
+    Learner learner(problem(s), 4);
     const auto batch = scattered_batch(s, theta0, 0.2);
     double mean = 0;
     for (const auto& tr : batch) mean += s.task.cost(tr) / 4.0;
     Vector theta = theta0;
-    const UpdateRecord rec = learner.update(batch, theta);
+    const UpdateSummary rec = learner.update(batch, theta);
     EXPECT_NEAR(rec.measured_cost, mean, 1e-9 * mean);
     EXPECT_NEAR(rec.hybrid_start_cost, mean, 1e-9 * mean);
   }
   s.learner.start_correction = true;
   double gap[2];
   for (int k = 0; k < 2; ++k) {
-    Learner learner(s.nominal, s.policy, s.task, s.learner);
+    Learner learner(problem(s), 4);
     const auto batch = scattered_batch(s, theta0, 0.02 / (1 << k));
     Vector theta = theta0;
-    const UpdateRecord rec = learner.update(batch, theta);
+    const UpdateSummary rec = learner.update(batch, theta);
     gap[k] = std::abs(rec.hybrid_start_cost - rec.measured_cost);
   }
   EXPECT_GT(gap[1], 1e-8);
@@ -201,63 +225,66 @@ TEST(GenericCore, OutputRegularizationKeepsThePolicyOutputsInPlace) {
   double change[2];
   for (int k = 0; k < 2; ++k) {
     s.learner.output_regularization = k == 0 ? 0.0 : 100.0;
-    Learner learner(s.nominal, s.policy, s.task, s.learner);
-    learner.set_regularization_references(refs);
+    Learner learner(problem(s, refs), 4);
     Vector theta = theta0;
-    const UpdateRecord rec = learner.update(batch, theta);
-    ASSERT_EQ(rec.qp_status, "solved");
-    EXPECT_LT(rec.predicted_cost, rec.measured_cost);
+    const UpdateSummary rec = learner.update(batch, theta);
+    ASSERT_EQ(rec.final_attempt().qp_status, QpStatus::Solved);
+    EXPECT_LT(rec.final_attempt().predicted_cost, rec.measured_cost);
     ASSERT_GT((theta - theta0).norm(), 0.0);
     change[k] = output_change_per_step(*s.policy, batch, refs, theta0, theta);
   }
   EXPECT_LT(change[1], 0.3 * change[0]) << change[0] << " vs " << change[1];
 }
 
-/// The real double integrator, except that any θ other than `good` flies 10 m off in x.
-class PunishingSystem final : public RealSystem {
- public:
-  PunishingSystem(std::shared_ptr<const NominalModel> m, Vector good)
-      : inner_(std::move(m)), good_(std::move(good)) {}
-  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
-                     int N) const override {
-    Trajectory t = inner_.rollout(p, th, x0, ref, N);
-    if (th != good_) t.states.row(0).array() += 10.0;
-    return t;
-  }
+// The trust region's rule, call by call: it is the only writer of δ.
+TEST(TrustRegion, TypedCallsFollowTheRule) {
+  TrustRegionSettings t;
+  t.initial_radius = 0.02;
+  t.min_radius = 0.004;
+  t.max_radius = 0.05;
+  t.shrink_factor = 0.5;
+  t.grow_factor = 1.5;
+  t.max_reoptimizations = 6;
+  TrustRegion tr(t);
+  EXPECT_EQ(tr.radius(), 0.02);
+  tr.begin_update();
+  EXPECT_TRUE(tr.retry_after(AttemptOutcome::RatioBelowAccept, 0));
+  EXPECT_EQ(tr.attempt_radius(), 0.01);
+  EXPECT_TRUE(tr.retry_after(AttemptOutcome::QpUnsolved, 1));
+  EXPECT_EQ(tr.attempt_radius(), 0.005);
+  // 0.005 · 0.5 < min_radius: the search ends, and the rejection clamps at min_radius.
+  EXPECT_FALSE(tr.retry_after(AttemptOutcome::RatioBelowAccept, 2));
+  tr.reject();
+  EXPECT_EQ(tr.radius(), 0.004);
+  // A boundary step with ρ ≥ grow_ratio grows δ (capped at max_radius) …
+  tr.restore(0.04);
+  tr.begin_update();
+  tr.accept(0.9, 0.04);
+  EXPECT_EQ(tr.radius(), 0.05);
+  // … an interior one or a mediocre ratio keeps the attempt's radius.
+  tr.begin_update();
+  tr.accept(0.9, 0.01);
+  EXPECT_EQ(tr.radius(), 0.05);
+  tr.begin_update();
+  tr.accept(0.5, 0.05);
+  EXPECT_EQ(tr.radius(), 0.05);
+  // No predicted decrease is not cured by a smaller radius: no retry.
+  tr.begin_update();
+  EXPECT_FALSE(tr.retry_after(AttemptOutcome::NoPredictedDecrease, 0));
+  // A punished step halves δ.
+  tr.undo_step();
+  EXPECT_EQ(tr.radius(), 0.025);
+  EXPECT_THROW(tr.restore(1.0), InputError);
+}
 
- private:
-  ModelRealSystem inner_;
-  Vector good_;
-};
-
-// Rollback: the batch after the first step costs far more than the one before, so the step is
-// undone (θ is again the initial θ, bitwise), the radius drops below the step's length, and
-// the event says why; without a rollback factor the step stays.
-TEST(GenericCore, RollbackUndoesAStepTheRealSystemPunishes) {
-  for (const double factor : {0.0, 1.5}) {
-    Scenario s;
-    s.trial.updates = 2;
-    s.learner.trust_region.rollback_factor = factor;
-    TrialState st = initial_trial_state(0, 5, *s.policy, *s.refs, s.trial.test_references);
-    const Vector theta0 = st.theta;
-    auto real = std::make_shared<PunishingSystem>(s.real_model, theta0);
-    TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
-    runner.run(st, [](const TrialState&) {});
-    ASSERT_EQ(st.history.size(), 3u);
-    const UpdateRecord& first = st.history[1].update_record;
-    ASSERT_TRUE(first.accepted);
-    const UpdateRecord& second = st.history[2].update_record;
-    if (factor == 0) {
-      EXPECT_NE(st.theta, theta0);
-      EXPECT_EQ(second.event.find("undone"), std::string::npos);
-    } else {
-      EXPECT_EQ(st.theta, theta0);
-      EXPECT_NE(second.event.find("last step undone"), std::string::npos) << second.event;
-      EXPECT_DOUBLE_EQ(st.learner.radius,
-                       std::max(s.learner.trust_region.min_radius,
-                                s.learner.trust_region.shrink_factor *
-                                    std::min(first.radius_next, first.step_norm_inf)));
-    }
+TEST(TrustRegion, SettingErrorsNameTheField) {
+  LearnerSettings s;
+  s.trust_region.shrink_factor = 1.0;
+  try {
+    s.validate();
+    FAIL() << "shrink_factor = 1 must be refused";
+  } catch (const SettingError& e) {
+    EXPECT_EQ(e.key(), "trust_region.shrink_factor");
   }
 }
 

@@ -20,8 +20,9 @@ TEST(QuadLearning, ShortSeededRunLowersTestDistance) {
   cfg.trial.threads = 2;
   const quad::Benchmark b = quad::make_benchmark(cfg);
   TrialRunner runner(b.nominal, b.policy, b.real, b.task, b.waypoints, cfg.learner, cfg.trial);
-  TrialState st = initial_trial_state(0, 0, *b.policy, *b.waypoints, cfg.trial.test_references);
-  runner.run(st, [](const TrialState&) {});
+  TrialState st = initial_trial_state(0, 0, *b.policy, *b.waypoints, cfg.trial.test_references,
+                                      cfg.learner.trust_region);
+  runner.run(st, [](const TrialState&, const std::vector<Trajectory>&) {});
   const double first = st.history.front().terminal_mean, last = st.history.back().terminal_mean;
   EXPECT_LT(last, 0.4 * first) << first << " -> " << last;
   EXPECT_LT(last, 0.25);
@@ -67,10 +68,9 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   const fs::path base = fs::temp_directory_path() / ("hygipo_resume_" + std::to_string(::getpid()));
   fs::remove_all(base);
   fs::create_directories(base);
-  // A small run that still exercises every piece of learner state (replay memory, radius).
+  // A small run that still exercises every piece of learner state (θ, previous θ, radius, RNG).
   const fs::path cfg = base / "cfg.json";
-  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4},
-                           "learner": {"replay_batches": 2}})";
+  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4}})";
   const std::string common = "--config " + cfg.string() + " --threads 2 --no-plots --quiet --seed 5";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);

@@ -40,7 +40,8 @@ PredictionErrors prediction_error(const NominalModel& model, const Policy& polic
   Linearizer lin(model, policy, all_rows(model.state_dim(), model.input_dim()));
   LinearizationWorkspace ws(model, policy);
   LiftedSensitivities L;
-  lin.compute(base, theta, ws, L);
+  Matrix residuals;
+  lin.compute(base, theta, ws, L, residuals);
   const Trajectory moved = sys.rollout(policy, theta + h * dtheta, x0 + h * dx0, ref, N);
   const Vector dX = L.cost_theta * (h * dtheta) + L.cost_x0 * (h * dx0);
   const Vector dU = L.input_theta * (h * dtheta) + L.input_x0 * (h * dx0);
@@ -113,109 +114,6 @@ TEST(LiftedSensitivities, CommandRateModelPredictsThetaAndStartStateTerms) {
 }
 
 // f_A with the one-period command delay (state augmented by the pending command).
-TEST(LiftedSensitivities, DelayedCommandModelPredicts) {
-  quad::BenchmarkConfig cfg;
-  cfg.command_substeps = 4;
-  cfg.model_command_delay = true;
-  cfg.task.horizon = 100;
-  cfg.task.start_position = {0.0, 0.0, 0.5};
-  const quad::Benchmark b = quad::make_benchmark(cfg);
-  ASSERT_EQ(b.nominal->state_dim(), 21);
-  ASSERT_EQ(b.learner_policy->state_dim(), 21);
-  Rng rng(4, 0);
-  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
-  Vector dtheta(b.policy->num_params());
-  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
-  Vector ref = Vector::Zero(21);
-  ref.head(18) = quad::waypoint_reference({0.5, 0.7, 0.8});
-  expect_second_order(*b.nominal, *b.learner_policy, theta, b.task.initial_state, ref, 100,
-                      dtheta, Vector::Zero(21), 4e-4);
-  // The model's Jacobians against central differences at a random augmented state.
-  Vector z = b.task.initial_state, u(3), zn(21);
-  for (int i = 0; i < 21; ++i) z[i] += rng.uniform(-0.2, 0.2);
-  for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1, 1);
-  Matrix A(21, 21), B(21, 3);
-  b.nominal->linearize(z, u, zn, A, B);
-  const Matrix fd_z = test_support::central_difference(
-      [&](const Vector& zs, Vector& out) { b.nominal->step(zs, u, out); }, z, 21);
-  const Matrix fd_u = test_support::central_difference(
-      [&](const Vector& us, Vector& out) { b.nominal->step(z, us, out); }, u, 21);
-  EXPECT_LT((fd_z - A).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + A.lpNorm<Eigen::Infinity>()));
-  EXPECT_LT((fd_u - B).lpNorm<Eigen::Infinity>(), 1e-6 * (1 + B.lpNorm<Eigen::Infinity>()));
-  // Measured trajectories carry their previous command.
-  const Trajectory tr = b.real->rollout(*b.learner_policy, theta, b.task.initial_state, ref, 20);
-  ASSERT_EQ(tr.states.rows(), 21);
-  EXPECT_EQ(tr.states.col(0).tail(3), Eigen::Vector3d::Zero());
-  for (int t = 1; t <= 20; ++t) EXPECT_EQ(Vector(tr.states.col(t).tail(3)), Vector(tr.inputs.col(t - 1)));
-}
-
-// f_A with the motor lag and the command delay, z = [x, F_T, τ_B, u_prev] (25 entries): the
-// lifted prediction along a rollout is second-order accurate, and the observer that fills in
-// the unmeasured entries of real trajectories reconstructs them exactly when the real system
-// is f_A itself (seen only through x).
-TEST(LiftedSensitivities, MotorLagModelPredictsAndIsObservedExactly) {
-  quad::BenchmarkConfig cfg;
-  cfg.command_substeps = 4;
-  cfg.model_command_delay = true;
-  cfg.model_motor_time_constant = 0.065;
-  cfg.task.horizon = 100;
-  cfg.task.start_position = {0.0, 0.0, 0.5};
-  const quad::Benchmark b = quad::make_benchmark(cfg);
-  const int nz = 25;
-  ASSERT_EQ(b.nominal->state_dim(), nz);
-  ASSERT_EQ(b.learner_policy->state_dim(), nz);
-  ASSERT_EQ(b.task.initial_state.size(), nz);
-  EXPECT_NEAR(b.task.initial_state[18], cfg.nominal.controller.mass * 9.81, 1e-15);
-  Rng rng(9, 0);
-  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
-  Vector dtheta(b.policy->num_params());
-  for (Index i = 0; i < dtheta.size(); ++i) dtheta[i] = rng.uniform(-1, 1);
-  Vector ref = Vector::Zero(nz);
-  ref.head(18) = quad::waypoint_reference({0.5, 0.7, 0.8});
-  // The hover start is an equilibrium of the augmented model.
-  Vector zn(nz);
-  b.nominal->step(b.task.initial_state, Vector::Zero(3), zn);
-  EXPECT_LT((zn - b.task.initial_state).lpNorm<Eigen::Infinity>(), 1e-15);
-  // (A random policy with the lag is a touchy closed loop: a smaller step keeps first order
-  // dominant.)
-  expect_second_order(*b.nominal, *b.learner_policy, theta, b.task.initial_state, ref, 100,
-                      dtheta, Vector::Zero(nz), 3e-5);
-
-  /// f_A as a real system that reports only x.
-  class MeasuredPrefix final : public RealSystem {
-   public:
-    MeasuredPrefix(std::shared_ptr<const NominalModel> m, std::shared_ptr<const Policy> p,
-                   Vector e0)
-        : model_(std::move(m)), policy_(std::move(p)), e0_(std::move(e0)) {}
-    Trajectory rollout(const Policy&, const Vector& theta, const Vector& x0, const Vector& r,
-                       int horizon) const override {
-      Vector z0(x0.size() + e0_.size()), rz = Vector::Zero(z0.size());
-      z0 << x0, e0_;
-      rz.head(r.size()) = r;
-      Trajectory full = ModelRealSystem(model_).rollout(*policy_, theta, z0, rz, horizon);
-      last_full = full;
-      full.states.conservativeResize(x0.size(), Eigen::NoChange);
-      full.reference = r;
-      return full;
-    }
-    mutable Trajectory last_full;
-
-   private:
-    std::shared_ptr<const NominalModel> model_;
-    std::shared_ptr<const Policy> policy_;
-    Vector e0_;
-  };
-  const Vector e0 = b.task.initial_state.tail(nz - 18);
-  auto inner = std::make_shared<MeasuredPrefix>(b.nominal, b.learner_policy, e0);
-  const ModelObservedSystem observed(inner, b.policy, b.nominal, 18);
-  const Trajectory tr = observed.rollout(*b.learner_policy, theta, b.task.initial_state, ref, 100);
-  ASSERT_EQ(tr.states.rows(), nz);
-  ASSERT_TRUE(tr.is_finite());
-  EXPECT_LT((tr.states - inner->last_full.states).lpNorm<Eigen::Infinity>(), 1e-12);
-  // The reconstructed wrench really moves (the test is not about a constant).
-  EXPECT_GT((tr.states.row(18).array() - tr.states(18, 0)).abs().maxCoeff(), 1e-3);
-}
-
 TEST(LiftedSensitivities, GenericSystemPredictionIsSecondOrderAccurate) {
   const test_systems::DoubleIntegratorModel model(test_systems::DoubleIntegrator{});
   const auto policy = test_systems::double_integrator_policy();

@@ -176,56 +176,5 @@ TEST(QuadBenchmark, DoingNothingSinksAboutOneMetreFromWaypoints) {
 // f_A with the motor lag (state [x, F_T, τ_B]): Jacobians against central differences, hover
 // with the hover wrench an equilibrium, the wrench relaxing by e^{−h/τ} per step, and a lag
 // much shorter than the step reproducing the plain model.
-TEST(LaggedWrenchDynamics, JacobiansMatchCentralDifferences) {
-  const LaggedWrenchModel model(LaggedWrenchDynamics{QuadParams{}, 0.065});
-  Rng rng(17, 0);
-  for (int trial = 0; trial < 10; ++trial) {
-    Vector z(22);
-    z.head(18) = random_state(rng, 1.0, 3.0);
-    z[18] = rng.uniform(0.1, 0.5);
-    for (int i = 0; i < 3; ++i) z[19 + i] = rng.uniform(-2e-3, 2e-3);
-    Vector u(3);
-    for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.5, 1.5);
-    expect_jacobians_match(model, z, u, trial);
-  }
-}
-
-TEST(LaggedWrenchDynamics, HoverIsEquilibriumAndTheWrenchRelaxes) {
-  const QuadParams p;
-  const double tau = 0.065;
-  const LaggedWrenchModel model(LaggedWrenchDynamics{p, tau});
-  Vector z = Vector::Zero(22), zn(22);
-  z.head(18) = hover_state({0.3, -0.2, 0.5});
-  z[18] = p.body.mass * p.body.gravity;
-  model.step(z, Vector::Zero(3), zn);
-  EXPECT_LT((zn - z).lpNorm<Eigen::Infinity>(), 1e-15);
-  // With half the hover thrust acting, the thrust error decays by e^{−h/τ} and the body sinks.
-  z[18] *= 0.5;
-  model.step(z, Vector::Zero(3), zn);
-  const double mg = p.body.mass * p.body.gravity;
-  EXPECT_NEAR(mg - zn[18], 0.5 * mg * std::exp(-p.dt / tau), 1e-15);
-  EXPECT_LT(zn[14], 0.0);
-  // A lag of 1 µs against a 5 ms step, starting from the hover wrench at a moving state: the
-  // wrench is the controller's after the step and the body moves as in QuadModel (the mean
-  // wrench keeps a weight τ/h = 2e-4 of the start wrench's error).
-  const LaggedWrenchModel fast(LaggedWrenchDynamics{p, 1e-6});
-  const QuadModel plain(QuadDynamics{p});
-  Rng rng(5, 0);
-  const State x = random_state(rng, 1.0, 2.0);
-  Vector xn(18), u(3);
-  u << 0.5, -0.3, 0.2;
-  const Wrench<double> w = mellinger<double>(p.controller, p.body.gravity, x, Eigen::Vector3d(u));
-  z.head(18) = x;
-  z[18] = mg;
-  z.tail(3).setZero();
-  fast.step(z, u, zn);
-  plain.step(x, u, xn);
-  EXPECT_NEAR(zn[18], w.thrust, 1e-15);
-  EXPECT_LT((zn.tail(3) - w.torque).lpNorm<Eigen::Infinity>(), 1e-15);
-  EXPECT_LT((zn.head(18) - xn).lpNorm<Eigen::Infinity>(), 1e-3);
-  // … whereas the slow lag keeps the body noticeably away from it.
-  model.step(z, u, zn);
-  EXPECT_GT((zn.head(18) - xn).lpNorm<Eigen::Infinity>(), 1e-2);
-}
 
 }  // namespace

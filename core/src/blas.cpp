@@ -10,8 +10,7 @@ namespace hygipo {
 
 void set_blas_threads(int threads) { openblas_set_num_threads(threads); }
 
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
-  set_blas_threads(threads);
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C) {
   const int n = static_cast<int>(A.cols()), k = static_cast<int>(A.rows());
   const int lda = static_cast<int>(A.outerStride()), ldc = static_cast<int>(C.outerStride());
   const double beta = 1.0;

@@ -2,9 +2,7 @@
 
 #include <chrono>
 #include <cmath>
-#include <iomanip>
 #include <limits>
-#include <sstream>
 
 namespace hygipo {
 
@@ -13,24 +11,50 @@ using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
+
+/// SplitMix64 finalizer: decorrelates consecutive integers.
+std::uint64_t mix(std::uint64_t z) {
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+UpdateProblem make_problem(std::shared_ptr<const NominalModel> model,
+                           std::shared_ptr<const Policy> policy, const TaskSpec& task,
+                           LearnerSettings settings, const TrialSettings& trial,
+                           const ReferenceSampler* training_sampler) {
+  settings.threads = trial.threads;
+  UpdateProblem p{std::move(model), std::move(policy), task, settings, {}};
+  if (training_sampler) p.regularization_references = training_sampler->spread();
+  return p;
+}
 }  // namespace
 
 void TrialSettings::validate() const {
-  if (updates < 0) throw InputError("experiment.updates must be >= 0");
-  if (batch_size < 1) throw InputError("experiment.batch_size must be >= 1");
-  if (test_references < 1) throw InputError("experiment.test_waypoints must be >= 1");
-  if (max_consecutive_failures < 1)
-    throw InputError("experiment.max_consecutive_failures must be >= 1");
-  if (threads < 1) throw InputError("threads must be >= 1");
-  if (rollouts_per_reference < 1) throw InputError("experiment.rollouts_per_waypoint must be >= 1");
+  if (updates < 0) throw SettingError("updates", "must be >= 0");
+  if (batch_size < 1) throw SettingError("batch_size", "must be >= 1");
+  if (test_references < 1) throw SettingError("test_references", "must be >= 1");
+  if (max_consecutive_failures < 1) throw SettingError("max_consecutive_failures", "must be >= 1");
+  if (threads < 1) throw SettingError("threads", "must be >= 1");
+  if (rollouts_per_reference < 1) throw SettingError("rollouts_per_reference", "must be >= 1");
   if (!training_references.empty() &&
       batch_size != static_cast<int>(training_references.size()) * rollouts_per_reference)
-    throw InputError("experiment.batch_size must equal the number of task.training_waypoints times "
-                     "experiment.rollouts_per_waypoint");
+    throw SettingError("batch_size",
+                       "must equal the number of training references times rollouts_per_reference");
+}
+
+std::string TrialState::stop_message() const {
+  if (termination != TrialTermination::ConsecutiveFailures) return "";
+  std::string last = history.empty() ? "none" : std::string(to_string(history.back().update_summary.outcome));
+  return "stopped after " + std::to_string(consecutive_failures) +
+         " consecutive failed updates (last outcome: " + last +
+         "); the checkpoint holds the last good policy";
 }
 
 TrialState initial_trial_state(int trial, std::uint64_t seed, const Policy& policy,
-                               const ReferenceSampler& test_sampler, int test_references) {
+                               const ReferenceSampler& test_sampler, int test_references,
+                               const TrustRegionSettings& trust_region) {
   TrialState s;
   s.trial = trial;
   s.seed = seed;
@@ -39,6 +63,7 @@ TrialState initial_trial_state(int trial, std::uint64_t seed, const Policy& poli
   s.training_rng = Rng(seed, 1);
   Rng test_rng(seed, 2);
   for (int i = 0; i < test_references; ++i) s.test_references.push_back(test_sampler.sample(test_rng));
+  s.trust_radius = trust_region.initial_radius;
   return s;
 }
 
@@ -47,29 +72,14 @@ TrialRunner::TrialRunner(std::shared_ptr<const NominalModel> model,
                          std::shared_ptr<const RealSystem> real, TaskSpec task,
                          std::shared_ptr<const ReferenceSampler> training_sampler,
                          LearnerSettings learner, TrialSettings trial)
-    : model_(model),
-      policy_(policy),
+    : policy_(policy),
       real_(std::move(real)),
       task_(task),
       training_sampler_(std::move(training_sampler)),
-      trial_(trial),
-      learner_(model, policy, task, [&] {
-        learner.threads = trial.threads;
-        return learner;
-      }()) {
-  trial_.validate();
-  if (training_sampler_) learner_.set_regularization_references(training_sampler_->spread());
-}
-
-namespace {
-/// SplitMix64 finalizer: decorrelates consecutive integers.
-std::uint64_t mix(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-}  // namespace
+      trial_((trial.validate(), std::move(trial))),
+      learner_(make_problem(std::move(model), std::move(policy), task, std::move(learner), trial_,
+                            training_sampler_.get()),
+               trial_.batch_size) {}
 
 std::uint64_t TrialRunner::rollout_seed_base(std::uint64_t trial_seed, int update, int kind) {
   return mix(mix(mix(trial_seed) ^ static_cast<std::uint64_t>(update)) ^
@@ -87,9 +97,9 @@ std::vector<Trajectory> TrialRunner::rollouts(const Vector& theta, const std::ve
   return out;
 }
 
-void TrialRunner::evaluate(const Vector& theta, const std::vector<Vector>& references,
-                           IterationMetrics& m, std::vector<Trajectory>* trajectories,
-                           std::uint64_t seed_base) const {
+std::vector<Trajectory> TrialRunner::evaluate(const Vector& theta,
+                                              const std::vector<Vector>& references,
+                                              IterationMetrics& m, std::uint64_t seed_base) const {
   const auto t0 = Clock::now();
   std::vector<Trajectory> trajs = rollouts(theta, references, seed_base);
   double cost = 0, dist = 0, dist2 = 0;
@@ -111,112 +121,86 @@ void TrialRunner::evaluate(const Vector& theta, const std::vector<Vector>& refer
   m.terminal_mean = good ? dist / good : nan;
   m.terminal_std = good ? std::sqrt(std::max(0.0, dist2 / good - m.terminal_mean * m.terminal_mean)) : nan;
   m.test_seconds = seconds_since(t0);
-  if (trajectories) *trajectories = std::move(trajs);
+  return trajs;
 }
 
-void TrialRunner::run(TrialState& s, const std::function<void(const TrialState&)>& on_checkpoint) {
+std::vector<Trajectory> TrialRunner::training_batch(TrialState& s, IterationMetrics& m) {
+  std::vector<Vector> refs;
+  if (trial_.training_references.empty()) {
+    for (int i = 0; i < trial_.batch_size; ++i)
+      refs.push_back(training_sampler_->sample(s.training_rng));
+  } else {
+    for (const Vector& r : trial_.training_references)
+      for (int k = 0; k < trial_.rollouts_per_reference; ++k) refs.push_back(r);
+  }
+  const auto t0 = Clock::now();
+  std::vector<Trajectory> batch = rollouts(s.theta, refs, rollout_seed_base(s.seed, m.update, 0));
+  m.rollout_seconds = seconds_since(t0);
+  std::vector<Trajectory> usable;
+  double cost = 0;
+  for (auto& tr : batch) {
+    if (!tr.failure.empty()) {
+      ++m.batch_failed;  // not delivered: dropped, and not a sign of a bad step
+      if (m.delivery_failure.empty()) m.delivery_failure = tr.failure;
+    } else if (tr.is_finite()) {
+      cost += task_.cost(tr);
+      usable.push_back(std::move(tr));
+    } else {
+      ++m.batch_diverged;
+    }
+  }
+  m.learning_cost = usable.empty() ? std::numeric_limits<double>::infinity()
+                                   : cost / static_cast<double>(usable.size());
+  return usable;
+}
+
+void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
+  TrustRegion& trust_region = learner_.trust_region();
   if (s.history.empty()) {
     IterationMetrics m;
     m.learning_cost = std::numeric_limits<double>::quiet_NaN();
-    evaluate(s.theta, s.test_references, m, nullptr, rollout_seed_base(s.seed, 0, 1));
-    s.learner.radius = learner_.radius();
+    const std::vector<Trajectory> tests =
+        evaluate(s.theta, s.test_references, m, rollout_seed_base(s.seed, 0, 1));
     s.history.push_back(m);
-    on_checkpoint(s);
+    if (s.completed_updates >= trial_.updates) s.termination = TrialTermination::Completed;
+    on_checkpoint(s, tests);
   }
-  learner_.restore(s.learner);
-  while (!s.finished && s.completed_updates < trial_.updates) {
+  trust_region.restore(s.trust_radius);
+  while (!s.finished() && s.completed_updates < trial_.updates) {
     IterationMetrics m;
     m.update = s.completed_updates + 1;
     m.samples = s.history.back().samples + trial_.batch_size;
-    std::vector<Vector> refs;
-    if (trial_.training_references.empty()) {
-      for (int i = 0; i < trial_.batch_size; ++i)
-        refs.push_back(training_sampler_->sample(s.training_rng));
-    } else {
-      for (const Vector& r : trial_.training_references)
-        for (int k = 0; k < trial_.rollouts_per_reference; ++k) refs.push_back(r);
-    }
-    auto t0 = Clock::now();
-    std::vector<Trajectory> batch = rollouts(s.theta, refs, rollout_seed_base(s.seed, m.update, 0)),
-                            usable;
-    m.rollout_seconds = seconds_since(t0);
-    double cost = 0;
-    std::string failures;
-    for (auto& tr : batch) {
-      if (!tr.failure.empty()) {
-        ++m.batch_failed;  // not delivered: dropped, and not a sign of a bad step
-        if (failures.empty()) failures = tr.failure;
-      } else if (tr.is_finite()) {
-        cost += task_.cost(tr);
-        usable.push_back(std::move(tr));
-      } else {
-        ++m.batch_diverged;
-      }
-    }
-    const std::string failure_note =
-        m.batch_failed > 0 ? std::to_string(m.batch_failed) + " rollout(s) not delivered by the real "
-                             "system (first: " + failures + "); "
-                           : "";
-    m.learning_cost = usable.empty() ? std::numeric_limits<double>::infinity()
-                                     : cost / static_cast<double>(usable.size());
-    bool failed = false;
+    const std::vector<Trajectory> usable = training_batch(s, m);
+    UpdateSummary& u = m.update_summary;
     if (m.batch_diverged > 0 && s.previous_theta.size() > 0) {
       // The last step produced diverging rollouts: undo it and tighten the trust region.
       s.theta = s.previous_theta;
       s.previous_theta.resize(0);
-      learner_.shrink_radius();
-      m.update_record.event = std::to_string(m.batch_diverged) +
-                              " batch rollout(s) diverged: last step undone, radius shrunk";
-      m.update_record.radius_next = learner_.radius();
-      failed = true;
-    } else if (const double factor = learner_.settings().trust_region.rollback_factor;
-               factor > 0 && s.previous_theta.size() > 0 && m.batch_diverged == 0 &&
-               !usable.empty() && m.learning_cost > factor * s.history.back().learning_cost) {
-      // The real system contradicts the model's verdict on the last step: undo it.
-      std::ostringstream note;
-      note << "measured cost rose " << std::setprecision(3)
-           << m.learning_cost / s.history.back().learning_cost
-           << "-fold: last step undone, radius shrunk; ";
-      s.theta = s.previous_theta;
-      s.previous_theta.resize(0);
-      learner_.shrink_radius_below(s.history.back().update_record.step_norm_inf);
-      m.update_record.event = note.str();
-      m.update_record.radius_next = learner_.radius();
+      trust_region.undo_step();
+      u.outcome = UpdateOutcome::StepUndone;
     } else if (usable.empty() && m.batch_diverged == 0) {
-      m.update_record.event = "no usable batch rollout: no update";
-      m.update_record.radius_next = learner_.radius();
-      failed = true;
+      u.outcome = UpdateOutcome::NoUsableBatch;
     } else if (usable.empty()) {
-      learner_.shrink_radius();
-      m.update_record.event = "every batch rollout diverged: no update";
-      m.update_record.radius_next = learner_.radius();
-      failed = true;
+      trust_region.undo_step();
+      u.outcome = UpdateOutcome::AllDiverged;
     } else {
       const Vector before = s.theta;
-      m.update_record = learner_.update(usable, s.theta);
-      if (m.batch_diverged > 0)
-        m.update_record.event += std::to_string(m.batch_diverged) + " diverged rollout(s) dropped; ";
-      // Numerical trouble (an unsolved QP) counts toward stopping; a step the trust-region
-      // check declined is ordinary and does not.
-      failed = m.update_record.qp_status != "solved";
-      if (m.update_record.accepted) s.previous_theta = before;
+      learner_.update(usable, s.theta, u);
+      if (u.accepted()) s.previous_theta = before;
     }
-    m.update_record.event = failure_note + m.update_record.event;
-    s.consecutive_failures = failed ? s.consecutive_failures + 1 : 0;
-    evaluate(s.theta, s.test_references, m, nullptr, rollout_seed_base(s.seed, m.update, 1));
+    u.radius_next = trust_region.radius();
+    s.consecutive_failures = u.counts_as_failure() ? s.consecutive_failures + 1 : 0;
+    const std::vector<Trajectory> tests =
+        evaluate(s.theta, s.test_references, m, rollout_seed_base(s.seed, m.update, 1));
     s.completed_updates += 1;
-    s.learner = learner_.state();
-    s.history.push_back(m);
-    if (s.consecutive_failures >= trial_.max_consecutive_failures) {
-      s.finished = true;
-      s.stop_reason = "stopped after " + std::to_string(s.consecutive_failures) +
-                      " consecutive rejected updates (last: " + m.update_record.event +
-                      "); the checkpoint holds the last good policy";
-    }
-    if (s.completed_updates >= trial_.updates) s.finished = true;
-    on_checkpoint(s);
+    s.trust_radius = trust_region.radius();
+    s.history.push_back(std::move(m));
+    if (s.consecutive_failures >= trial_.max_consecutive_failures)
+      s.termination = TrialTermination::ConsecutiveFailures;
+    else if (s.completed_updates >= trial_.updates)
+      s.termination = TrialTermination::Completed;
+    on_checkpoint(s, tests);
   }
-  s.finished = true;
 }
 
 }  // namespace hygipo

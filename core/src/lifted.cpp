@@ -40,7 +40,7 @@ Linearizer::Linearizer(const NominalModel& model, const Policy& policy, Sensitiv
 
 LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& theta,
                                          LinearizationWorkspace& ws,
-                                         LiftedSensitivities& out) const {
+                                         LiftedSensitivities& out, Matrix& residuals) const {
   const int n = model_.state_dim(), k = policy_.num_params();
   const Index N = traj.horizon();
   const auto nc = static_cast<Index>(rows_.cost_states.size());
@@ -52,6 +52,7 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
   resize_if_needed(out.constraint_x0, N * ng, n);
   resize_if_needed(out.input_theta, N * ni, k);
   resize_if_needed(out.input_x0, N * ni, n);
+  resize_if_needed(residuals, n, N);
 
   LinearizationTimings timings;
   ws.m_prev.setZero();
@@ -61,6 +62,7 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
     const auto x = traj.states.col(t);
     policy_.jacobians(x, traj.reference, theta, *ws.policy_data, ws.u, ws.h_x, ws.h_theta);
     model_.linearize(x, traj.inputs.col(t), ws.x_next, ws.f_x, ws.f_u);
+    residuals.col(t) = traj.states.col(t + 1) - ws.x_next;
     timings.jacobians_seconds += seconds_since(t0);
 
     t0 = Clock::now();

@@ -92,7 +92,8 @@ class Simulator {
   }
   /// The test waypoints of trial seed `seed` (the trainer's test stream), count×3.
   RowMatrix test_waypoints(std::uint64_t seed, int count) const {
-    const TrialState s = initial_trial_state(0, seed, *bench_.policy, *bench_.test_waypoints, count);
+    const TrialState s = initial_trial_state(0, seed, *bench_.policy, *bench_.test_waypoints, count,
+                                            cfg_.learner.trust_region);
     RowMatrix w(count, 3);
     for (int i = 0; i < count; ++i) w.row(i) = s.test_references[i].head<3>().transpose();
     return w;

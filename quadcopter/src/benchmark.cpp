@@ -218,11 +218,9 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
 
   r.number("simulation.dt", c.nominal.dt, 1e-6, 1.0);
   r.integer("simulation.command_substeps", c.command_substeps, 1, 10000);
-  r.boolean("simulation.model_command_delay", c.model_command_delay);
   r.number("simulation.gravity", c.nominal.body.gravity, 0.0, 100.0);
   r.number("nominal.mass", c.nominal.body.mass, 1e-6, 1e4);
   r.vec3("nominal.inertia", c.nominal.body.inertia, 1e-12, 1e4);
-  r.number("nominal.motor_time_constant", c.model_motor_time_constant, 0.0, 10.0);
   r.number("real.mass_scale", c.real_mass_scale, 1e-3, 1e3);
   r.number("real.inertia_scale", c.real_inertia_scale, 1e-3, 1e3);
   r.choice("real.system", c.real_system, {"model", "hardware", "external"});
@@ -293,8 +291,6 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.integer("trust_region.max_reoptimizations", tr.max_reoptimizations, 0, 1000);
   r.boolean("trust_region.model_check", tr.model_check);
   r.number("trust_region.constraint_tolerance", tr.constraint_tolerance, 0.0, kInf, true);
-  r.number("trust_region.realized_increase_factor", tr.realized_increase_factor, 0.0, big);
-  r.number("trust_region.rollback_factor", tr.rollback_factor, 0.0, big);
 
   auto& qp = c.learner.qp;
   r.integer("qp.max_iterations", qp.max_iterations, 1, 100000000);
@@ -307,8 +303,6 @@ BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& sou
   r.number("qp.dual_tol", qp.dual_tol, 0.0, 1.0);
   r.number("qp.dependence_tol", qp.dependence_tol, 1e-300, 0.999);
 
-  r.integer("learner.replay_batches", c.learner.replay_batches, 0, 1000);
-  r.number("learner.replay_decay", c.learner.replay_decay, 1e-9, 1.0);
   r.number("learner.step_regularization", c.learner.step_regularization, 1e-15, big);
   r.boolean("learner.start_correction", c.learner.start_correction);
   r.number("learner.output_regularization", c.learner.output_regularization, 0.0, big);
@@ -370,11 +364,8 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                      {"seed", c.seed}};
   j["simulation"] = {{"dt", c.nominal.dt},
                      {"command_substeps", c.command_substeps},
-                     {"model_command_delay", c.model_command_delay},
                      {"gravity", c.nominal.body.gravity}};
-  j["nominal"] = {{"mass", c.nominal.body.mass},
-                  {"inertia", v3(c.nominal.body.inertia)},
-                  {"motor_time_constant", c.model_motor_time_constant}};
+  j["nominal"] = {{"mass", c.nominal.body.mass}, {"inertia", v3(c.nominal.body.inertia)}};
   j["real"] = {{"system", c.real_system},
                {"command", c.external_command},
                {"timeout_seconds", c.external_timeout},
@@ -437,9 +428,7 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
                        {"grow_ratio", tr.grow_ratio},
                        {"max_reoptimizations", tr.max_reoptimizations},
                        {"model_check", tr.model_check},
-                       {"constraint_tolerance", num(tr.constraint_tolerance)},
-                       {"realized_increase_factor", tr.realized_increase_factor},
-                       {"rollback_factor", tr.rollback_factor}};
+                       {"constraint_tolerance", num(tr.constraint_tolerance)}};
   j["qp"] = {{"max_iterations", qp.max_iterations},
              {"max_block_rounds", qp.max_block_rounds},
              {"pdas_max_iter", qp.pdas_max_iter},
@@ -449,9 +438,7 @@ nlohmann::json config_to_json(const BenchmarkConfig& c) {
              {"box_violation_tol", qp.box_violation_tol},
              {"dual_tol", qp.dual_tol},
              {"dependence_tol", qp.dependence_tol}};
-  j["learner"] = {{"replay_batches", c.learner.replay_batches},
-                  {"replay_decay", c.learner.replay_decay},
-                  {"step_regularization", c.learner.step_regularization},
+  j["learner"] = {                  {"step_regularization", c.learner.step_regularization},
                   {"start_correction", c.learner.start_correction},
                   {"output_regularization", c.learner.output_regularization}};
   return j;
@@ -477,18 +464,12 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   QuadDynamics real{c.nominal};
   real.params.body.mass *= c.real_mass_scale;
   real.params.body.inertia *= c.real_inertia_scale;
-  std::shared_ptr<const NominalModel> fa;
-  if (c.model_motor_time_constant > 0)
-    fa = std::make_shared<LaggedWrenchModel>(
-        LaggedWrenchDynamics{c.nominal, c.model_motor_time_constant});
-  else
-    fa = std::make_shared<QuadModel>(nominal);
+  std::shared_ptr<const NominalModel> fa = std::make_shared<QuadModel>(nominal);
   std::shared_ptr<const NominalModel> fr = std::make_shared<QuadModel>(real);
   if (c.command_substeps > 1) {
     fa = std::make_shared<HeldInputModel>(fa, c.command_substeps);
     fr = std::make_shared<HeldInputModel>(fr, c.command_substeps);
   }
-  if (c.model_command_delay) fa = std::make_shared<DelayedCommandModel>(fa);
   b.nominal = fa;
   b.real_model = fr;
   b.command_period = c.nominal.dt * c.command_substeps;
@@ -525,35 +506,6 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   t.input_lower = Vector::Constant(m, -kInf);
   t.input_upper = Vector::Constant(m, kInf);
   t.validate(n, m);
-  b.learner_policy = b.policy;
-  const int nz = b.nominal->state_dim();
-  if (nz > n) {
-    // Learn on z = [x, e]: e holds the lagged wrench [F_T, τ_B] (motor_time_constant > 0) and
-    // then the pending command u_prev (model_command_delay). The policy sees x only; measured
-    // trajectories get e from f_A (ModelObservedSystem); the task pads e with no cost and no
-    // bounds, and e starts at the hover wrench and a zero pending command.
-    b.learner_policy = std::make_shared<StatePrefixPolicy>(b.policy, nz - n);
-    b.real = std::make_shared<ModelObservedSystem>(b.real, b.policy, b.nominal, n);
-    Vector start_extra = Vector::Zero(nz - n);
-    if (c.model_motor_time_constant > 0) {
-      const Eigen::Matrix<double, layout::kStateDim, 1> x0 = t.initial_state;
-      const Wrench<double> hover =
-          mellinger<double>(c.nominal.controller, c.nominal.body.gravity, x0, Eigen::Vector3d::Zero());
-      start_extra[0] = hover.thrust;
-      start_extra.segment<3>(1) = hover.torque;
-    }
-    auto pad = [&](Vector& v, const Vector& extra) {
-      Vector w(nz);
-      w << v, extra;
-      v = w;
-    };
-    pad(t.initial_state, start_extra);
-    pad(t.running_weight, Vector::Zero(nz - n));
-    pad(t.terminal_weight, Vector::Zero(nz - n));
-    pad(t.state_lower, Vector::Constant(nz - n, -kInf));
-    pad(t.state_upper, Vector::Constant(nz - n, kInf));
-    t.validate(nz, m);
-  }
   b.waypoints = std::make_shared<BoxReferenceSampler>(waypoint_reference(c.task.waypoint_low),
                                                       waypoint_reference(c.task.waypoint_high));
   b.test_waypoints = std::make_shared<BoxReferenceSampler>(

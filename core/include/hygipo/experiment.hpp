@@ -25,6 +25,7 @@ struct TrialSettings {
   /// sampling references.
   std::vector<Vector> training_references;
   int rollouts_per_reference = 1;
+  /// Throws SettingError naming the field.
   void validate() const;
 };
 
@@ -38,7 +39,8 @@ struct IterationMetrics {
   int test_diverged = 0;            ///< test rollouts that diverged (excluded from the means)
   int batch_diverged = 0;           ///< batch rollouts that diverged
   int batch_failed = 0;             ///< batch rollouts the real system could not deliver
-  UpdateRecord update_record;       ///< empty at update 0
+  std::string delivery_failure;     ///< the first undelivered rollout's reason (empty: none)
+  UpdateSummary update_summary;     ///< outcome None at update 0
   double rollout_seconds = 0;       ///< wall time of the batch rollouts
   double test_seconds = 0;
 };
@@ -48,21 +50,25 @@ struct TrialState {
   int trial = 0;
   std::uint64_t seed = 0;
   int completed_updates = 0;
-  bool finished = false;
-  std::string stop_reason;        ///< empty unless the trial stopped early
+  TrialTermination termination = TrialTermination::Running;
   Vector theta;
-  Vector previous_theta;          ///< θ before the last accepted step (for rejection), may be empty
+  Vector previous_theta;          ///< θ before the last accepted step (for undoing it), may be empty
   Rng training_rng;
   std::vector<Vector> test_references;
   int consecutive_failures = 0;
-  LearnerState learner;
+  double trust_radius = 0;        ///< the TrustRegion's δ for the next update
   std::vector<IterationMetrics> history;
+
+  bool finished() const { return termination != TrialTermination::Running; }
+  /// One line for a person: why the trial stopped early (empty when it did not).
+  std::string stop_message() const;
 };
 
 /// Derivation of the random streams from the trial seed s: θ init from Rng(s, 0), training
 /// references from Rng(s, 1), test references from Rng(s, 2) (drawn once per trial).
 TrialState initial_trial_state(int trial, std::uint64_t seed, const Policy& policy,
-                               const ReferenceSampler& test_sampler, int test_references);
+                               const ReferenceSampler& test_sampler, int test_references,
+                               const TrustRegionSettings& trust_region);
 
 class TrialRunner {
  public:
@@ -72,15 +78,16 @@ class TrialRunner {
               TrialSettings trial);
 
   /// Evaluates the initial θ if the history is empty, then runs updates until `updates` are
-  /// done or the trial stops; `on_checkpoint(state)` runs after every evaluation point.
-  void run(TrialState& state, const std::function<void(const TrialState&)>& on_checkpoint);
+  /// done or the trial stops. After every evaluation point, `on_checkpoint(state, tests)` runs
+  /// with the test rollouts that were just scored (in the order of state.test_references).
+  using CheckpointFn = std::function<void(const TrialState&, const std::vector<Trajectory>&)>;
+  void run(TrialState& state, const CheckpointFn& on_checkpoint);
 
-  /// Test evaluation of θ: fills test cost, terminal distance statistics and divergence count.
-  /// `seed_base` seeds the real system's random effects (episode_seed(seed_base, i) for
-  /// rollout i); deterministic systems ignore it.
-  void evaluate(const Vector& theta, const std::vector<Vector>& references,
-                IterationMetrics& m, std::vector<Trajectory>* trajectories = nullptr,
-                std::uint64_t seed_base = 0) const;
+  /// Test evaluation of θ: fills test cost, terminal distance statistics and divergence count,
+  /// and returns the scored rollouts. `seed_base` seeds the real system's random effects
+  /// (rollout i gets a seed mixed from seed_base and i); deterministic systems ignore it.
+  std::vector<Trajectory> evaluate(const Vector& theta, const std::vector<Vector>& references,
+                                   IterationMetrics& m, std::uint64_t seed_base = 0) const;
   std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs,
                                    std::uint64_t seed_base = 0) const;
 
@@ -89,7 +96,8 @@ class TrialRunner {
   static std::uint64_t rollout_seed_base(std::uint64_t trial_seed, int update, int kind);
 
  private:
-  std::shared_ptr<const NominalModel> model_;
+  /// The batch of update `update`: rollouts of θ, split into usable ones and counts.
+  std::vector<Trajectory> training_batch(TrialState& s, IterationMetrics& m);
   std::shared_ptr<const Policy> policy_;
   std::shared_ptr<const RealSystem> real_;
   TaskSpec task_;

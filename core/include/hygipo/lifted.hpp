@@ -55,9 +55,12 @@ struct LinearizationTimings {
 class Linearizer {
  public:
   Linearizer(const NominalModel& model, const Policy& policy, SensitivityRows rows);
-  /// Fills `out` (resized on first use, reused afterwards) along the measured `traj` with θ.
+  /// Fills `out` (resized on first use, reused afterwards) along the measured `traj` with θ,
+  /// and `residuals` (n × N) with the one-step model errors d_t = x_{t+1} − f_A(x_t, u_t) from
+  /// the same f_A evaluations.
   LinearizationTimings compute(const Trajectory& traj, const Vector& theta,
-                               LinearizationWorkspace& ws, LiftedSensitivities& out) const;
+                               LinearizationWorkspace& ws, LiftedSensitivities& out,
+                               Matrix& residuals) const;
   const SensitivityRows& rows() const { return rows_; }
 
  private:

@@ -19,6 +19,20 @@ class InputError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+/// A settings struct's validate() found a field breaking a rule. `key` is the field's name
+/// within its struct (e.g. "min_radius"); the layer that read the settings knows where the
+/// struct lives (a config section, a Python argument) and prefixes it.
+class SettingError : public InputError {
+ public:
+  SettingError(std::string key, const std::string& rule)
+      : InputError(key + " " + rule), key_(std::move(key)), rule_(rule) {}
+  const std::string& key() const { return key_; }
+  const std::string& rule() const { return rule_; }
+
+ private:
+  std::string key_, rule_;
+};
+
 /// One rollout: states x_0 … x_N (columns of `states`, n × (N+1)) and the inputs u_0 … u_{N-1}
 /// applied over each step (columns of `inputs`, m × N), toward the reference `reference`.
 struct Trajectory {

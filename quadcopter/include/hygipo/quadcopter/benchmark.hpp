@@ -7,11 +7,9 @@
 #include <string>
 
 #include "hygipo/experiment.hpp"
-#include "hygipo/delayed_command.hpp"
 #include "hygipo/held_input_model.hpp"
 #include "hygipo/quadcopter/hardware_sim.hpp"
 #include "hygipo/mlp_policy.hpp"
-#include "hygipo/model_observer.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/dynamics.hpp"
 
@@ -38,12 +36,6 @@ struct BenchmarkConfig {
   double real_inertia_scale = 0.8; ///< f_R inertia = scale · nominal inertia
   /// Simulation steps per policy command (zero-order hold); 1 = the policy runs at 1/dt.
   int command_substeps = 1;
-  /// Model a one-command-period latency in f_A (state augmented by the pending command,
-  /// DelayedCommandModel); the learner then works on 21-dimensional states.
-  bool model_command_delay = false;
-  /// > 0: f_A lags the controller's wrench with this time constant (s; LaggedWrenchDynamics,
-  /// the motor time constant), state augmented by the acting wrench; 0: no actuator lag.
-  double model_motor_time_constant = 0.0;
   /// "model": f_R is the plain model with the scales above; "hardware": HardwareLikeSystem;
   /// "external": another process over the hygipo-rollout protocol (docs/protocol.md).
   std::string real_system = "model";
@@ -77,10 +69,6 @@ struct Benchmark {
   double command_period = 0;  ///< s, dt · command_substeps
   std::shared_ptr<const RealSystem> real;
   std::shared_ptr<const MlpPolicy> policy;
-  /// The policy as the learner and trainer use it: `policy` itself, or the policy on the
-  /// augmented state z = [x, e] when f_A models a motor lag or the command delay.
-  std::shared_ptr<const Policy> learner_policy;
-  int physical_state_dim = layout::kStateDim;  ///< 18: the leading entries of every state
   TaskSpec task;
   std::shared_ptr<const BoxReferenceSampler> waypoints;       ///< training waypoints
   std::shared_ptr<const BoxReferenceSampler> test_waypoints;  ///< test waypoints

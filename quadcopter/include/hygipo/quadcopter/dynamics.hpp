@@ -174,46 +174,6 @@ struct QuadDynamics {
 
 using QuadModel = AutoDiffModel<QuadDynamics>;
 
-/// f with first-order actuator dynamics: the wrench acting on the body lags the controller's
-/// wrench with time constant τ (a motor time constant; with equal motors and no saturation,
-/// per-motor lag through a linear mixer is exactly this lag on [F_T, τ]). State
-/// z ∈ R^22 = [x (18), F_T (N), τ_B (3, N m)]. Over one step of h with the controller output w_c
-/// held, w' = w_c + (w − w_c)·e^{−h/τ} (exact), and the body is integrated under the step's mean
-/// wrench w̄ = w_c + (w − w_c)·(τ/h)(1 − e^{−h/τ}). The hover wrench is an equilibrium.
-struct LaggedWrenchDynamics {
-  static constexpr int kStateDim = layout::kStateDim + 4;
-  static constexpr int kInputDim = layout::kInputDim;
-  static constexpr int kWrench = layout::kStateDim;  ///< index of F_T; τ_B follows
-  QuadParams params;
-  double time_constant = 0.065;  ///< s, > 0
-
-  template <class T>
-  Eigen::Matrix<T, kStateDim, 1> step(const Eigen::Matrix<T, kStateDim, 1>& z,
-                                      const Eigen::Matrix<T, kInputDim, 1>& u) const {
-    using V = Eigen::Matrix<T, layout::kStateDim, 1>;
-    const V x = z.template head<layout::kStateDim>();
-    const Wrench<T> wc = mellinger<T>(params.controller, params.body.gravity, x, u);
-    const double h = params.dt, decay = std::exp(-h / time_constant);
-    const double mean_weight = time_constant / h * (1.0 - decay);  // weight of (w − w_c) in w̄
-    Wrench<T> mean;
-    mean.thrust = wc.thrust + mean_weight * (z[kWrench] - wc.thrust);
-    for (int i = 0; i < 3; ++i)
-      mean.torque[i] = wc.torque[i] + mean_weight * (z[kWrench + 1 + i] - wc.torque[i]);
-    const V k1 = rigid_body_derivative<T>(params.body, x, mean);
-    const V k2 = rigid_body_derivative<T>(params.body, V(x + (0.5 * h) * k1), mean);
-    const V k3 = rigid_body_derivative<T>(params.body, V(x + (0.5 * h) * k2), mean);
-    const V k4 = rigid_body_derivative<T>(params.body, V(x + h * k3), mean);
-    Eigen::Matrix<T, kStateDim, 1> out;
-    out.template head<layout::kStateDim>() = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-    out[kWrench] = wc.thrust + decay * (z[kWrench] - wc.thrust);
-    for (int i = 0; i < 3; ++i)
-      out[kWrench + 1 + i] = wc.torque[i] + decay * (z[kWrench + 1 + i] - wc.torque[i]);
-    return out;
-  }
-};
-
-using LaggedWrenchModel = AutoDiffModel<LaggedWrenchDynamics>;
-
 /// Hover at position p: R = I, v = ω = 0.
 Eigen::Matrix<double, layout::kStateDim, 1> hover_state(const Eigen::Vector3d& p);
 

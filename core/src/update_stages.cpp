@@ -1,0 +1,272 @@
+#include "update_stages.hpp"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "hygipo/blas.hpp"
+
+namespace hygipo::detail {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+PolicyScratch make_scratch(const Policy& policy) {
+  PolicyScratch s;
+  s.data = policy.make_data();
+  s.u.resize(policy.output_dim());
+  s.du_dx.resize(policy.output_dim(), policy.state_dim());
+  s.du_dtheta.resize(policy.output_dim(), policy.num_params());
+  return s;
+}
+
+/// The start state the update predicts a rollout from (LearnerSettings::start_correction).
+void rollout_start(const UpdateProblem& p, const Trajectory& tr, Vector& start) {
+  if (p.settings.start_correction)
+    start = p.task.initial_state;
+  else
+    start = tr.states.col(0);
+}
+}  // namespace
+
+double QuadraticModel::value(const Vector& z, Vector& Hz) const {
+  Hz.noalias() = H * z;
+  return c0 + 0.5 * z.dot(Hz) + g.dot(z);
+}
+
+UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size) {
+  const int k = p.policy->num_params();
+  quadratic.H.setZero(k, k);
+  quadratic.g.setZero(k);
+  lb.resize(k);
+  ub.resize(k);
+  theta_trial.resize(k);
+  step.resize(k);
+  Hz.resize(k);
+  for (int t = 0; t < p.settings.threads; ++t) thread_scratch.push_back(make_scratch(*p.policy));
+  reserve_batch(p, max_batch_size);
+}
+
+void UpdateWorkspace::reserve_batch(const UpdateProblem& p, int batch_size) {
+  if (batch_size <= capacity) return;
+  const int n = p.model->state_dim(), m = p.model->input_dim(), N = p.task.horizon;
+  for (int b = capacity; b < batch_size; ++b) {
+    linearization.push_back(std::make_unique<LinearizationWorkspace>(*p.model, *p.policy));
+    lifted.emplace_back();
+    residuals.emplace_back(n, N);
+    Trajectory h;
+    h.states.resize(n, N + 1);
+    h.inputs.resize(m, N);
+    hybrid.push_back(std::move(h));
+    hybrid_scratch.push_back(make_scratch(*p.policy));
+    hybrid_next.emplace_back(n);
+    start.emplace_back(n);
+  }
+  hybrid_cost.resize(batch_size);
+  hybrid_violation.resize(batch_size);
+  timings.resize(batch_size);
+  capacity = batch_size;
+}
+
+void linearize_batch(const UpdateProblem& p, const Linearizer& linearizer,
+                     const std::vector<Trajectory>& batch, const Vector& theta,
+                     UpdateWorkspace& ws, UpdateSummary& summary) {
+  const auto B = static_cast<int>(batch.size());
+  const auto t0 = Clock::now();
+#pragma omp parallel for num_threads(p.settings.threads) schedule(static)
+  for (int b = 0; b < B; ++b)
+    ws.timings[b] = linearizer.compute(batch[b], theta, *ws.linearization[b], ws.lifted[b],
+                                       ws.residuals[b]);
+  const double wall = seconds_since(t0);
+  // Split the parallel wall time between the two phases in proportion to their CPU time.
+  double jac = 0, rec = 0;
+  for (int b = 0; b < B; ++b) jac += ws.timings[b].jacobians_seconds, rec += ws.timings[b].recursion_seconds;
+  const double total = std::max(jac + rec, 1e-12);
+  summary.linearization_seconds = wall * jac / total;
+  summary.lifted_seconds = wall * rec / total;
+}
+
+void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
+                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws) {
+  const auto B = static_cast<int>(batch.size());
+  const TaskSpec& task = p.task;
+  const SensitivityRows& rows = linearizer.rows();
+  const Index N = task.horizon;
+  const auto nc = static_cast<Index>(rows.cost_states.size());
+  const auto& cs = rows.constraint_states;
+  const auto& ci = rows.constraint_inputs;
+  const auto ng = static_cast<Index>(cs.size()), ni = static_cast<Index>(ci.size());
+  QuadraticModel& q = ws.quadratic;
+  q.H.setZero();
+  q.g.setZero();
+  q.c0 = 0;
+  q.blocks.resize(static_cast<size_t>(B) * ((ng > 0) + (ni > 0)));
+  size_t block = 0;
+  const double scale = 2.0 / B;  // q = (1/B) Σ_b |J_b θ̂ + r_b|²  →  H = (2/B) Σ J_bᵀJ_b
+  for (int b = 0; b < B; ++b) {
+    const Trajectory& tr = batch[b];
+    const LiftedSensitivities& L = ws.lifted[b];
+    Vector& start = ws.start[b];
+    rollout_start(p, tr, start);
+    ws.dx0.noalias() = start - tr.states.col(0);  // x̂(0)
+    // Rows of J_b = √w ⊙ M_θ rows and r_b = √w ⊙ (x_meas + M_x0 x̂0 − x_ref), weight w = Q for
+    // t < N and P for t = N.
+    ws.cost_residual.resize(N * nc);
+    ws.weighted_cost_rows.resize(L.cost_theta.rows(), L.cost_theta.cols());
+    ws.cost_shift.noalias() = L.cost_x0 * ws.dx0;
+    for (Index t = 1; t <= N; ++t)
+      for (Index c = 0; c < nc; ++c) {
+        const int i = rows.cost_states[c];
+        const double w = t < N ? task.running_weight[i] : task.terminal_weight[i];
+        const double sw = std::sqrt(w);
+        const Index row = (t - 1) * nc + c;
+        ws.cost_residual[row] = sw * (tr.states(i, t) + ws.cost_shift[row] - tr.reference[i]);
+        ws.weighted_cost_rows.row(row) = L.cost_theta.row(row) * sw;
+      }
+    // The t = 0 term of (12) is constant in θ̂.
+    q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
+             ws.cost_residual.squaredNorm()) /
+            B;
+    syrk_lower_add(ws.weighted_cost_rows, scale, q.H);
+    q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
+
+    // State rows: lo' ≤ x_base + M θ̂ ≤ hi' with x_base = x_meas + M_x0 x̂0 and the bounds relaxed
+    // to include x_base, so θ̂ = 0 is always feasible and a measured violation may not worsen.
+    if (ng > 0) {
+      RowBlock& blk = q.blocks[block++];
+      blk.rows = &L.constraint_theta;
+      blk.stride = ng;
+      blk.lo.resize(N * ng);
+      blk.hi.resize(N * ng);
+      ws.constraint_shift.noalias() = L.constraint_x0 * ws.dx0;
+      for (Index t = 1; t <= N; ++t)
+        for (Index c = 0; c < ng; ++c) {
+          const Index row = (t - 1) * ng + c;
+          const double base = tr.states(cs[c], t) + ws.constraint_shift[row];
+          blk.lo[row] = std::min(task.state_lower[cs[c]], base) - base;
+          blk.hi[row] = std::max(task.state_upper[cs[c]], base) - base;
+        }
+    }
+    if (ni > 0) {
+      RowBlock& blk = q.blocks[block++];
+      blk.rows = &L.input_theta;
+      blk.stride = ni;
+      blk.lo.resize(N * ni);
+      blk.hi.resize(N * ni);
+      ws.input_shift.noalias() = L.input_x0 * ws.dx0;
+      for (Index t = 0; t < N; ++t)
+        for (Index c = 0; c < ni; ++c) {
+          const Index row = t * ni + c;
+          const double base = tr.inputs(ci[c], t) + ws.input_shift[row];
+          blk.lo[row] = std::min(task.input_lower[ci[c]], base) - base;
+          blk.hi[row] = std::max(task.input_upper[ci[c]], base) - base;
+        }
+    }
+  }
+  q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
+}
+
+namespace {
+/// G = (1/S) Σ_j J_jᵀJ_j, J_j = ∂h/∂θ at S pairs (x_j, r_j): measured states every `stride`
+/// steps of every rollout (rollout-major), each paired with the next reference of the list
+/// [regularization references, the batch's references] in turn.
+void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                   const Vector& theta, UpdateWorkspace& ws) {
+  const Policy& policy = *p.policy;
+  const auto B = static_cast<Index>(batch.size());
+  const auto R0 = static_cast<Index>(p.regularization_references.size());
+  const Index R = R0 + B;
+  const int N = p.task.horizon, stride = std::max(1, N / 10);
+  const Index per_rollout = (N + stride - 1) / stride;
+  const Index S = B * per_rollout;
+  const int m = policy.output_dim(), k = policy.num_params();
+  ws.output_jacobians.resize(m * S, k);
+#pragma omp parallel num_threads(p.settings.threads)
+  {
+    PolicyScratch& s = ws.thread_scratch[omp_get_thread_num()];
+#pragma omp for schedule(static)
+    for (Index j = 0; j < S; ++j) {
+      const Trajectory& tr = batch[j / per_rollout];
+      const Index t = (j % per_rollout) * stride;
+      const Index r = j % R;
+      const Vector& ref = r < R0 ? p.regularization_references[r] : batch[r - R0].reference;
+      policy.jacobians(tr.states.col(t), ref, theta, *s.data, s.u, s.du_dx, s.du_dtheta);
+      ws.output_jacobians.middleRows(m * j, m) = s.du_dtheta;
+    }
+  }
+  ws.output_metric.setZero(k, k);
+  syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric);
+  ws.output_metric.triangularView<Eigen::StrictlyUpper>() = ws.output_metric.transpose();
+}
+}  // namespace
+
+void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                 const Vector& theta, UpdateWorkspace& ws) {
+  Matrix& H = ws.qp_hessian;
+  H = ws.quadratic.H;
+  // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
+  // (a few dozen directions), so without it the step is not unique in the null space.
+  const double curvature = H.diagonal().mean();
+  if (p.settings.output_regularization > 0) {
+    output_metric(p, batch, theta, ws);
+    const double g_scale = ws.output_metric.diagonal().mean();
+    if (g_scale > 0) H += (p.settings.output_regularization * curvature / g_scale) * ws.output_metric;
+  }
+  H.diagonal().array() += p.settings.step_regularization * curvature;
+}
+
+double hybrid_cost(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                   const Vector& theta_new, UpdateWorkspace& ws, double* max_violation) {
+  const auto B = static_cast<int>(batch.size());
+  const TaskSpec& task = p.task;
+  const int N = task.horizon;
+#pragma omp parallel for num_threads(p.settings.threads) schedule(static)
+  for (int b = 0; b < B; ++b) {
+    const Trajectory& tr = batch[b];
+    // Residual-corrected nominal rollout: x̃_{t+1} = f_A(x̃_t, h(x̃_t; θ + θ̂)) + d_t with the
+    // measured one-step model errors d_t. It reproduces the measurement at θ̂ = 0 and x̂0 = 0,
+    // and its first-order change is exactly the lifted prediction.
+    Trajectory& hyb = ws.hybrid[b];
+    PolicyScratch& s = ws.hybrid_scratch[b];
+    Vector& x_next = ws.hybrid_next[b];
+    hyb.reference = tr.reference;
+    hyb.states.col(0) = ws.start[b];
+    for (int t = 0; t < N; ++t) {
+      p.policy->evaluate(hyb.states.col(t), tr.reference, theta_new, *s.data, s.u);
+      hyb.inputs.col(t) = s.u;
+      p.model->step(hyb.states.col(t), s.u, x_next);
+      hyb.states.col(t + 1) = x_next + ws.residuals[b].col(t);
+    }
+    double v = 0;
+    if (hyb.states.allFinite()) {
+      for (Index i = 0; i < task.state_lower.size(); ++i) {
+        const double lo = task.state_lower[i], hi = task.state_upper[i];
+        if (std::isinf(lo) && std::isinf(hi)) continue;
+        for (Index t = 1; t <= N; ++t) {
+          const double x = hyb.states(i, t), xm = tr.states(i, t);
+          if (std::isfinite(hi) && x > std::max(hi, xm))
+            v = std::max(v, (x - std::max(hi, xm)) / std::max(std::abs(hi), 1e-9));
+          if (std::isfinite(lo) && x < std::min(lo, xm))
+            v = std::max(v, (std::min(lo, xm) - x) / std::max(std::abs(lo), 1e-9));
+        }
+      }
+      ws.hybrid_cost[b] = task.cost(hyb);
+    } else {
+      ws.hybrid_cost[b] = std::numeric_limits<double>::infinity();
+    }
+    ws.hybrid_violation[b] = v;
+  }
+  double mean = 0;
+  for (int b = 0; b < B; ++b) mean += ws.hybrid_cost[b] / B;
+  if (max_violation)
+    *max_violation = *std::max_element(ws.hybrid_violation.begin(), ws.hybrid_violation.begin() + B);
+  return mean;
+}
+
+}  // namespace hygipo::detail

@@ -1,0 +1,79 @@
+// Internal: the data and the stages of one HyGIPO update (see hygipo/learner.hpp for the flow).
+// Every buffer is sized once per trial (or when a larger batch first arrives) and reused, so an
+// update in steady state allocates nothing.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "hygipo/learner.hpp"
+
+namespace hygipo::detail {
+
+/// Buffers of one policy evaluation thread.
+struct PolicyScratch {
+  std::unique_ptr<PolicyData> data;
+  Vector u;
+  Matrix du_dx, du_dtheta;
+};
+
+/// The quadratic model q(θ̂) = c0 + ½θ̂ᵀHθ̂ + gᵀθ̂ of the batch's mean predicted cost (12),
+/// built at the batch's θ, and the row constraints lo ≤ C θ̂ ≤ hi on the predictions.
+struct QuadraticModel {
+  Matrix H;  ///< k × k, full (both triangles)
+  Vector g;
+  double c0 = 0;
+  std::vector<RowBlock> blocks;  ///< rows point into UpdateWorkspace::lifted (read only)
+  int used_blocks = 0;           ///< blocks[0 .. used_blocks) belong to the current batch
+  double value(const Vector& z, Vector& Hz) const;
+};
+
+struct UpdateWorkspace {
+  UpdateWorkspace(const UpdateProblem& problem, int max_batch_size);
+  /// Grows the per-rollout buffers to hold `batch_size` rollouts (allocates only when larger).
+  void reserve_batch(const UpdateProblem& problem, int batch_size);
+
+  int capacity = 0;
+  // Per rollout b.
+  std::vector<std::unique_ptr<LinearizationWorkspace>> linearization;
+  std::vector<LiftedSensitivities> lifted;
+  std::vector<Matrix> residuals;         ///< d_t = x_{t+1} − f_A(x_t, u_t), n × N
+  std::vector<Trajectory> hybrid;        ///< hybrid rollout of the step being checked
+  std::vector<PolicyScratch> hybrid_scratch;
+  std::vector<Vector> hybrid_next;       ///< f_A(x̃_t, ũ_t) buffer
+  std::vector<double> hybrid_cost, hybrid_violation;
+  std::vector<Vector> start;             ///< the start each rollout is predicted from
+  std::vector<LinearizationTimings> timings;
+  // Quadratic model building (one rollout at a time).
+  Matrix weighted_cost_rows;  ///< √w ⊙ M_θ cost rows of one rollout: (N·|cost|) × k
+  Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
+  Vector cost_shift, constraint_shift, input_shift;
+  Vector dx0;
+  QuadraticModel quadratic;
+  // Function-space damping.
+  Matrix output_jacobians;    ///< stacked ∂h/∂θ at the sampled (state, reference) pairs
+  Matrix output_metric;       ///< G, k × k
+  std::vector<PolicyScratch> thread_scratch;  ///< one per OpenMP thread
+  // QP and step.
+  std::optional<QpSolver> qp;
+  QpResult qp_result;
+  Matrix qp_hessian;  ///< H + damping: the QP's Hessian (quadratic.H stays the undamped model)
+  Vector lb, ub, theta_trial, step, Hz;
+};
+
+/// Linearizes f_A and h along every rollout and fills the lifted matrices and the residuals.
+void linearize_batch(const UpdateProblem& p, const Linearizer& linearizer,
+                     const std::vector<Trajectory>& batch, const Vector& theta,
+                     UpdateWorkspace& ws, UpdateSummary& summary);
+/// Builds ws.quadratic from the lifted matrices (which it does not change).
+void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
+                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws);
+/// Adds the function-space and Levenberg–Marquardt damping to ws.quadratic.H.
+void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                 const Vector& theta, UpdateWorkspace& ws);
+/// Mean cost of the hybrid rollouts at θ_new and the worst hybrid state-bound violation.
+double hybrid_cost(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                   const Vector& theta_new, UpdateWorkspace& ws, double* max_violation);
+
+}  // namespace hygipo::detail
