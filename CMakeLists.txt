@@ -69,8 +69,8 @@ if(HYGIPO_BUILD_TESTS)
   add_executable(hygipo_tests
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
-    tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp)
-  target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter proxsuite::proxsuite GTest::gtest_main)
+    tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp tests/test_formats.cpp)
+  target_link_libraries(hygipo_tests PRIVATE hygipo_app proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"
     HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")

@@ -233,6 +233,26 @@ int run_train(const TrainOptions& o) {
     TrialState s;
     if (fs::exists(ckpt)) {
       s = trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
+      // What the checkpoint reader cannot know: the run's network, references and seeds.
+      auto refuse = [&](const std::string& what) {
+        throw InputError("checkpoint " + ckpt.string() + ": " + what +
+                         "; restore the file from a backup or start a new run");
+      };
+      if (s.theta.size() != bench.policy->num_params())
+        refuse("theta has " + std::to_string(s.theta.size()) + " entries, the config's network needs " +
+               std::to_string(bench.policy->num_params()));
+      if (s.trial != trial) refuse("trial is " + std::to_string(s.trial) + ", expected " + std::to_string(trial));
+      if (s.seed != cfg.seed + static_cast<std::uint64_t>(trial))
+        refuse("seed " + std::to_string(s.seed) + " does not match the run's seed");
+      if (static_cast<int>(s.test_references.size()) != cfg.trial.test_references ||
+          s.test_references.front().size() != bench.policy->reference_dim())
+        refuse("test_references do not match the config (" + std::to_string(cfg.trial.test_references) +
+               " references of " + std::to_string(bench.policy->reference_dim()) + " entries)");
+      if (s.completed_updates > cfg.trial.updates)
+        refuse("completed_updates exceeds experiment.updates");
+      if (!(s.trust_radius >= cfg.learner.trust_region.min_radius &&
+            s.trust_radius <= cfg.learner.trust_region.max_radius))
+        refuse("trust_radius outside [trust_region.min_radius, trust_region.max_radius]");
     } else {
       s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
                               *bench.test_waypoints, cfg.trial.test_references,

@@ -127,11 +127,8 @@ def test_trajectories(run_dir):
     return _save(fig, run_dir, "test_trajectories.png")
 
 
-def main():
-    if len(sys.argv) != 2:
-        print(__doc__)
-        return 2
-    run_dir = sys.argv[1]
+def plot_run(run_dir):
+    """Writes the plots of a run directory; returns 0, or 2 when it holds no metrics."""
     paths = sorted(glob.glob(os.path.join(run_dir, "trial_*", "metrics.csv")),
                    key=lambda p: int(p.split("trial_")[-1].split(os.sep)[0]))
     if not paths:
@@ -142,6 +139,13 @@ def main():
     print("wrote", cost_per_iteration(run_dir, trials))
     print("wrote", test_trajectories(run_dir))
     return 0
+
+
+def main():
+    if len(sys.argv) != 2:
+        print(__doc__)
+        return 2
+    return plot_run(sys.argv[1])
 
 
 if __name__ == "__main__":

@@ -67,13 +67,15 @@ def train(config: str | Mapping[str, Any] = "", out: str | None = None, *, seed:
                        resume=resume or "", seed=-1 if seed is None else int(seed),
                        threads=int(threads), trials=int(trials or 0),
                        updates=-1 if updates is None else int(updates), overrides=list(overrides),
-                       quiet=quiet, no_plots=not plots)
+                       quiet=quiet, no_plots=True)
     finally:
         if tmp_config:
             os.remove(tmp_config)
     out_dir = resume or out
     if rc != 0:
         raise RuntimeError(f"hygipo train stopped with code {rc}; state is in {out_dir}")
+    if plots:
+        _plot_run(out_dir)
     with open(os.path.join(out_dir, "summary.json")) as f:
         summary = json.load(f)
     metrics, policies = [], []
@@ -82,6 +84,16 @@ def train(config: str | Mapping[str, Any] = "", out: str | None = None, *, seed:
         metrics.append(_read_metrics(os.path.join(tdir, "metrics.csv")))
         policies.append(load_policy(os.path.join(tdir, "final_policy.json")))
     return {"out": out_dir, "summary": summary, "metrics": metrics, "final_policies": policies}
+
+
+def _plot_run(run_dir: str) -> None:
+    """The CLI's plots, drawn in this interpreter (python/plot_results.py)."""
+    import importlib.util
+    script = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "plot_results.py")
+    spec = importlib.util.spec_from_file_location("hygipo_plot_results", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.plot_run(run_dir)
 
 
 def _register() -> None:
