@@ -28,6 +28,7 @@ add_library(hygipo_core
   core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/blas.cpp core/src/learner.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
+  core/src/settings_fields.cpp
   core/src/experiment.cpp core/src/external_system.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
@@ -35,7 +36,8 @@ target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_j
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE)
 
-add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/hardware_sim.cpp)
+add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/config.cpp
+  quadcopter/src/hardware_sim.cpp)
 target_include_directories(hygipo_quadcopter PUBLIC quadcopter/include)
 target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -2,6 +2,10 @@
 // the CLI's exit code 2 with nothing already written lost.
 #include <gtest/gtest.h>
 
+#include <fstream>
+#include <functional>
+#include <sstream>
+
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -48,15 +52,64 @@ TEST(Config, WrongTypeRangeAndRelationsAreNamed) {
   EXPECT_NE(e.find("must be an integer"), std::string::npos) << e;
   e = config_error(R"({"trust_region": {"shrink_factor": 2}})");
   EXPECT_NE(e.find("trust_region.shrink_factor"), std::string::npos) << e;
-  EXPECT_NE(e.find("out of range"), std::string::npos) << e;
+  EXPECT_NE(e.find("is outside (0, 1)"), std::string::npos) << e;
+  // The reader and validate() share the table: shrink_factor = 1 and gravity = 0 are refused
+  // by both (they used to disagree).
+  e = config_error(R"({"trust_region": {"shrink_factor": 1}})");
+  EXPECT_NE(e.find("trust_region.shrink_factor"), std::string::npos) << e;
+  e = config_error(R"({"simulation": {"gravity": 0}})");
+  EXPECT_NE(e.find("simulation.gravity"), std::string::npos) << e;
   e = config_error(R"({"trust_region": {"initial_radius": 0.5, "max_radius": 0.1}})");
-  EXPECT_NE(e.find("max_radius must be >= initial_radius"), std::string::npos) << e;
+  EXPECT_NE(e.find("trust_region.max_radius': must be >= initial_radius"), std::string::npos) << e;
+  e = config_error(R"({"experiment": {"batch_size": 3, "rollouts_per_waypoint": 2},
+                       "task": {"training_waypoints": [[0.5, 0.5, 0.5]]}})");
+  EXPECT_NE(e.find("experiment.batch_size"), std::string::npos) << e;
+  e = config_error(R"({"task": {"running_position_weight": 0, "terminal_position_weight": 0}})");
+  EXPECT_NE(e.find("task.terminal_position_weight"), std::string::npos) << e;
   e = config_error(R"({"nominal": {"inertia": [1, 2]}})");
   EXPECT_NE(e.find("nominal.inertia"), std::string::npos) << e;
   e = config_error(R"([1, 2])");
   EXPECT_NE(e.find("top level"), std::string::npos) << e;
   e = config_error(R"({"task": {"max_velocity": "inf"}})");
   EXPECT_EQ(e, "");
+}
+
+// Every config key reads back what was written, for values that differ from the defaults and
+// from each other (so two swapped keys cannot pass), and the docs table matches the code.
+TEST(Config, RoundTripWithDistinctValuesAndDocsTable) {
+  quad::BenchmarkConfig c;
+  nlohmann::json j = quad::config_to_json(c);
+  double next = 0.37;
+  std::function<void(nlohmann::json&)> bump = [&](nlohmann::json& node) {
+    for (auto it = node.begin(); it != node.end(); ++it) {
+      if (it->is_object()) bump(*it);
+      else if (it->is_number_float()) *it = it->get<double>() * (1.0 + (next += 0.001));
+    }
+  };
+  bump(j);
+  // Keep the relations valid: nudge only floats by < 15 %, which every range admits except
+  // the open-interval ratios; restore those that must stay below 1.
+  j["trust_region"]["shrink_factor"] = 0.41;
+  j["hardware"]["velocity_filter"] = 0.43;
+  j["qp"]["box_pass_fraction"] = 0.07;
+  j["trust_region"]["max_radius"] = 0.09;
+  j["trust_region"]["min_radius"] = 0.00013;
+  j["simulation"]["dt"] = 0.005;  // keeps hardware.command_period = dt · substeps valid
+  const quad::BenchmarkConfig r = quad::config_from_json(j, "roundtrip");
+  EXPECT_EQ(quad::config_to_json(r), j);
+  const std::string doc = [] {
+    std::ifstream in(std::string(HYGIPO_SOURCE_DIR) + "/docs/formats.md");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }();
+  const std::string begin = "<!-- config-fields:begin -->\n", end = "<!-- config-fields:end -->";
+  const auto b = doc.find(begin), e = doc.find(end);
+  ASSERT_NE(b, std::string::npos);
+  ASSERT_NE(e, std::string::npos);
+  EXPECT_EQ(doc.substr(b + begin.size(), e - b - begin.size()), quad::config_markdown())
+      << "docs/formats.md is out of date; replace its config-fields block with:\n"
+      << quad::config_markdown();
 }
 
 TEST(Config, SetOverridesApplyAndAreChecked) {

@@ -5,6 +5,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include "hygipo/settings_fields.hpp"
 #include "update_stages.hpp"
 
 namespace hygipo {
@@ -27,9 +28,7 @@ void LearnerSettings::validate() const {
   } catch (const SettingError& e) {
     throw SettingError("qp." + e.key(), e.rule());
   }
-  if (!(step_regularization > 0))
-    throw SettingError("step_regularization", "must be > 0 (it makes the QP strictly convex)");
-  if (!(output_regularization >= 0)) throw SettingError("output_regularization", "must be >= 0 (0: off)");
+  fields::check(learner_fields(), *this);  // the ranges of single fields
   if (threads < 1) throw SettingError("threads", "must be >= 1");
 }
 

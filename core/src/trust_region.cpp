@@ -1,23 +1,17 @@
 #include "hygipo/trust_region.hpp"
 
+#include "hygipo/settings_fields.hpp"
+
 #include <algorithm>
 #include <string>
 
 namespace hygipo {
 
 void TrustRegionSettings::validate() const {
-  auto bad = [](const std::string& key, const std::string& rule) {
-    throw SettingError(key, rule);
-  };
-  if (!(initial_radius > 0)) bad("initial_radius", "must be > 0 (e.g. 0.02)");
-  if (!(min_radius > 0)) bad("min_radius", "must be > 0");
-  if (!(max_radius >= initial_radius)) bad("max_radius", "must be >= initial_radius");
-  if (!(min_radius <= initial_radius)) bad("min_radius", "must be <= initial_radius");
-  if (!(shrink_factor > 0 && shrink_factor < 1)) bad("shrink_factor", "must be in (0, 1)");
-  if (!(grow_factor >= 1)) bad("grow_factor", "must be >= 1");
-  if (!(accept_ratio < grow_ratio)) bad("accept_ratio", "must be below grow_ratio");
-  if (max_reoptimizations < 0) bad("max_reoptimizations", "must be >= 0");
-  if (!(constraint_tolerance >= 0)) bad("constraint_tolerance", "must be >= 0");
+  fields::check(trust_region_fields(), *this);  // the ranges of single fields
+  if (!(max_radius >= initial_radius)) throw SettingError("max_radius", "must be >= initial_radius");
+  if (!(min_radius <= initial_radius)) throw SettingError("min_radius", "must be <= initial_radius");
+  if (!(accept_ratio < grow_ratio)) throw SettingError("accept_ratio", "must be below grow_ratio");
 }
 
 TrustRegion::TrustRegion(const TrustRegionSettings& settings)

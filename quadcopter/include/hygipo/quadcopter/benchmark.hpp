@@ -48,6 +48,8 @@ struct BenchmarkConfig {
   TrialSettings trial;
   int trials = 5;
   std::uint64_t seed = 0;
+  /// Ranges of every key (from the field tables) and the relations between keys; throws
+  /// SettingError with the config key.
   void validate() const;
 };
 
@@ -60,6 +62,9 @@ BenchmarkConfig load_config(const std::string& path);
 void apply_overrides(nlohmann::json& j, const std::vector<std::string>& overrides);
 BenchmarkConfig config_from_json(const nlohmann::json& j, const std::string& source);
 nlohmann::json config_to_json(const BenchmarkConfig& c);
+/// The config keys as a Markdown table (key, unit, range, default, meaning), made from the same
+/// field tables as the reader; docs/formats.md holds it.
+std::string config_markdown();
 
 struct Benchmark {
   /// f_A and the simulated f_R at the command rate: the 200 Hz map (QuadModel) composed over

@@ -1,0 +1,91 @@
+#include "hygipo/settings_fields.hpp"
+
+namespace hygipo {
+
+bool Range::contains(double x) const {
+  if (std::isnan(x)) return false;
+  if (std::isinf(x) && !allow_inf) return false;
+  const bool above = lo_open ? x > lo : x >= lo;
+  const bool below = hi_open ? x < hi : x <= hi;
+  return above && below;
+}
+
+std::string Range::text() const {
+  return std::string(lo_open ? "(" : "[") + fields::detail::number_text(lo) + ", " +
+         fields::detail::number_text(hi) + (hi_open ? ")" : "]");
+}
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kBig = 1e12;
+constexpr Range kPositive{0.0, kBig, true, false};
+constexpr Range kNonNegative{0.0, kBig};
+constexpr Range kUnitOpen{0.0, 1.0, true, true};
+constexpr Range kUnitClosed{0.0, 1.0};
+}  // namespace
+
+const SettingTable<TrustRegionSettings>& trust_region_fields() {
+  using S = TrustRegionSettings;
+  static const SettingTable<S> t = {
+      {"initial_radius", "", "δ at the first update (∞-norm bound on θ̂)",
+       +[](S& s) -> double& { return s.initial_radius; }, kPositive},
+      {"min_radius", "", "δ never shrinks below this; no attempt is tried below it",
+       +[](S& s) -> double& { return s.min_radius; }, kPositive},
+      {"max_radius", "", "δ never grows beyond this", +[](S& s) -> double& { return s.max_radius; }, kPositive},
+      {"shrink_factor", "", "δ ← δ·shrink on a failed attempt or a punished step",
+       +[](S& s) -> double& { return s.shrink_factor; }, kUnitOpen},
+      {"grow_factor", "", "δ ← δ·grow after a very successful boundary step",
+       +[](S& s) -> double& { return s.grow_factor; }, Range{1.0, 1e3}},
+      {"accept_ratio", "", "accept a step when ρ ≥ this", +[](S& s) -> double& { return s.accept_ratio; },
+       Range{-kBig, kBig}},
+      {"grow_ratio", "", "grow δ when ρ ≥ this and the step is on the boundary",
+       +[](S& s) -> double& { return s.grow_ratio; }, Range{-kBig, kBig}},
+      {"max_reoptimizations", "", "tighten-and-resolve attempts per update after the first",
+       +[](S& s) -> int& { return s.max_reoptimizations; }, Range{0, 1000}},
+      {"model_check", "", "check each step on the hybrid rollout (false: accept every QP step)",
+       +[](S& s) -> bool& { return s.model_check; }},
+      {"constraint_tolerance", "", "hybrid state-bound violation (units of the bound) that fails the check",
+       +[](S& s) -> double& { return s.constraint_tolerance; }, Range{0.0, kInf, false, false, true}},
+  };
+  return t;
+}
+
+const SettingTable<QpSettings>& qp_fields() {
+  using S = QpSettings;
+  static const SettingTable<S> t = {
+      {"max_iterations", "", "dual active-set iterations per solve",
+       +[](S& s) -> int& { return s.max_iterations; }, Range{1, 1e8}},
+      {"max_block_rounds", "", "rounds of the block phase before the exact phase",
+       +[](S& s) -> int& { return s.max_block_rounds; }, Range{0, 1e5}},
+      {"pdas_max_iter", "", "iterations of the box pass", +[](S& s) -> int& { return s.pdas_max_iter; },
+       Range{1, 1e5}},
+      {"pdas_dual_scale", "", "c = scale / mean(diag H) in the box pass's activity test",
+       +[](S& s) -> double& { return s.pdas_dual_scale; }, Range{0.0, 1e15, true, false}},
+      {"box_pass_fraction", "", "run the block phase first when more of the unconstrained minimiser is outside the box",
+       +[](S& s) -> double& { return s.box_pass_fraction; }, kUnitClosed},
+      {"row_violation_tol", "", "a row is violated when outside [lo − tol, hi + tol]",
+       +[](S& s) -> double& { return s.row_violation_tol; }, kUnitClosed},
+      {"box_violation_tol", "", "a bound is violated when passed by more than this",
+       +[](S& s) -> double& { return s.box_violation_tol; }, kUnitClosed},
+      {"dual_tol", "", "free a fixed variable whose gradient points inside by more than tol·max(1, |g|∞)",
+       +[](S& s) -> double& { return s.dual_tol; }, kUnitClosed},
+      {"dependence_tol", "", "a new constraint is linearly dependent below this fraction",
+       +[](S& s) -> double& { return s.dependence_tol; }, kUnitOpen},
+  };
+  return t;
+}
+
+const SettingTable<LearnerSettings>& learner_fields() {
+  using S = LearnerSettings;
+  static const SettingTable<S> t = {
+      {"step_regularization", "", "ε of the damping ½·ε·mean(diag H)·|θ̂|²",
+       +[](S& s) -> double& { return s.step_regularization; }, kPositive},
+      {"start_correction", "", "move each measured rollout to the task's start with the lifted start term",
+       +[](S& s) -> bool& { return s.start_correction; }},
+      {"output_regularization", "", "μ of the function-space damping (0: off)",
+       +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
+  };
+  return t;
+}
+
+}  // namespace hygipo
