@@ -34,7 +34,7 @@ target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
-target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE)
+target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK_ALLOCATION_LIMIT=1048576)
 
 add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/config.cpp
   quadcopter/src/hardware_sim.cpp)
@@ -79,6 +79,10 @@ if(HYGIPO_BUILD_TESTS)
   add_dependencies(hygipo_tests hygipo)
   include(GoogleTest)
   gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
+  # Heap-allocation counting (malloc and operator new interposed): its own executable.
+  add_executable(hygipo_update_alloc_tests tests/test_update_alloc.cpp)
+  target_link_libraries(hygipo_update_alloc_tests PRIVATE hygipo_quadcopter GTest::gtest_main)
+  gtest_discover_tests(hygipo_update_alloc_tests DISCOVERY_TIMEOUT 60)
   if(HYGIPO_BUILD_PYTHON)
     add_test(NAME python_tests
       COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)

@@ -11,6 +11,7 @@ namespace hygipo {
 struct MlpPolicy::Data final : PolicyData {
   std::vector<Vector> activations;  // a_0 = input, a_l = tanh(z_l) (hidden), a_L = output
   Matrix cotangent, next_cotangent; // ∂u/∂z_l (m × width_l)
+  Vector tanh_slope;                // 1 − a_l² of the layer being back-propagated
 };
 
 MlpPolicy::MlpPolicy(std::vector<int> layers, int state_dim, int reference_dim,
@@ -46,6 +47,7 @@ std::unique_ptr<PolicyData> MlpPolicy::make_data() const {
   for (int w : layers_) widest = std::max(widest, w);
   d->cotangent.resize(output_dim(), widest);
   d->next_cotangent.resize(output_dim(), widest);
+  d->tanh_slope.resize(widest);
   return d;
 }
 
@@ -109,7 +111,12 @@ void MlpPolicy::jacobians(const Eigen::Ref<const Vector>& x, const Eigen::Ref<co
     Eigen::Map<const RowMatrix> W(theta.data() + w0, out, in);
     auto next = d.next_cotangent.leftCols(in);
     next.noalias() = G * W;
-    if (l > 1) next.array().rowwise() *= (1.0 - a_prev.array().square()).transpose();
+    if (l > 1) {
+      // A plain vector operand: broadcasting an expression would allocate its evaluation.
+      auto slope = d.tanh_slope.head(in);
+      slope.array() = 1.0 - a_prev.array().square();
+      next.array().rowwise() *= slope.array().transpose();
+    }
     d.cotangent.leftCols(in) = next;
   }
   du_dx = d.cotangent.leftCols(state_dim_);

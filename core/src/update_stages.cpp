@@ -1,7 +1,5 @@
 #include "update_stages.hpp"
 
-#include <omp.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -15,6 +13,18 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+/// f(0 … n−1) on `threads` OpenMP threads (static schedule). With one thread no parallel region
+/// is opened: libgomp allocates a team for every region of one thread.
+template <class F>
+void parallel_for(int threads, int n, F&& f) {
+  if (threads <= 1) {
+    for (int i = 0; i < n; ++i) f(i);
+    return;
+  }
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int i = 0; i < n; ++i) f(i);
 }
 
 PolicyScratch make_scratch(const Policy& policy) {
@@ -79,10 +89,10 @@ void linearize_batch(const UpdateProblem& p, const Linearizer& linearizer,
                      UpdateWorkspace& ws, UpdateSummary& summary) {
   const auto B = static_cast<int>(batch.size());
   const auto t0 = Clock::now();
-#pragma omp parallel for num_threads(p.settings.threads) schedule(static)
-  for (int b = 0; b < B; ++b)
+  parallel_for(p.settings.threads, B, [&](int b) {
     ws.timings[b] = linearizer.compute(batch[b], theta, *ws.linearization[b], ws.lifted[b],
                                        ws.residuals[b]);
+  });
   const double wall = seconds_since(t0);
   // Split the parallel wall time between the two phases in proportion to their CPU time.
   double jac = 0, rec = 0;
@@ -187,11 +197,12 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   const Index S = B * per_rollout;
   const int m = policy.output_dim(), k = policy.num_params();
   ws.output_jacobians.resize(m * S, k);
-#pragma omp parallel num_threads(p.settings.threads)
-  {
-    PolicyScratch& s = ws.thread_scratch[omp_get_thread_num()];
-#pragma omp for schedule(static)
-    for (Index j = 0; j < S; ++j) {
+  const int threads = p.settings.threads;
+  parallel_for(threads, threads, [&](int thread) {
+    // Thread `thread` takes the contiguous share of the pairs a static schedule would give it.
+    PolicyScratch& s = ws.thread_scratch[thread];
+    const Index begin = S * thread / threads, end = S * (thread + 1) / threads;
+    for (Index j = begin; j < end; ++j) {
       const Trajectory& tr = batch[j / per_rollout];
       const Index t = (j % per_rollout) * stride;
       const Index r = j % R;
@@ -199,7 +210,7 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
       policy.jacobians(tr.states.col(t), ref, theta, *s.data, s.u, s.du_dx, s.du_dtheta);
       ws.output_jacobians.middleRows(m * j, m) = s.du_dtheta;
     }
-  }
+  });
   ws.output_metric.setZero(k, k);
   syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric);
   ws.output_metric.triangularView<Eigen::StrictlyUpper>() = ws.output_metric.transpose();
@@ -226,8 +237,7 @@ double hybrid_cost(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   const auto B = static_cast<int>(batch.size());
   const TaskSpec& task = p.task;
   const int N = task.horizon;
-#pragma omp parallel for num_threads(p.settings.threads) schedule(static)
-  for (int b = 0; b < B; ++b) {
+  parallel_for(p.settings.threads, B, [&](int b) {
     const Trajectory& tr = batch[b];
     // Residual-corrected nominal rollout: x̃_{t+1} = f_A(x̃_t, h(x̃_t; θ + θ̂)) + d_t with the
     // measured one-step model errors d_t. It reproduces the measurement at θ̂ = 0 and x̂0 = 0,
@@ -261,7 +271,7 @@ double hybrid_cost(const UpdateProblem& p, const std::vector<Trajectory>& batch,
       ws.hybrid_cost[b] = std::numeric_limits<double>::infinity();
     }
     ws.hybrid_violation[b] = v;
-  }
+  });
   double mean = 0;
   for (int b = 0; b < B; ++b) mean += ws.hybrid_cost[b] / B;
   if (max_violation)

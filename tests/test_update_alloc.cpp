@@ -1,0 +1,145 @@
+// A steady-state HyGIPO update allocates no heap memory (Drake's LimitMalloc idea): after a
+// warm-up update at the same batch shape, every further update runs with the allocation
+// counter armed. The counter interposes malloc/calloc/realloc/posix_memalign/aligned_alloc
+// (Eigen's aligned allocations go through malloc) and operator new, so nothing escapes it.
+// Its own executable, so that the interposition touches no other test.
+#include <gtest/gtest.h>
+#include <malloc.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+#include "double_integrator.hpp"
+#include "hygipo/blas.hpp"
+#include "hygipo/learner.hpp"
+#include "hygipo/quadcopter/benchmark.hpp"
+
+extern "C" {
+void* __libc_malloc(size_t);
+void* __libc_calloc(size_t, size_t);
+void* __libc_realloc(void*, size_t);
+void* __libc_memalign(size_t, size_t);
+void __libc_free(void*);
+}
+
+namespace {
+std::atomic<bool> g_armed{false};
+std::atomic<long> g_allocations{0};
+void count() {
+  if (g_armed.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+}
+}  // namespace
+
+extern "C" {
+void* malloc(size_t n) {
+  count();
+  return __libc_malloc(n);
+}
+void* calloc(size_t a, size_t b) {
+  count();
+  return __libc_calloc(a, b);
+}
+void* realloc(void* p, size_t n) {
+  count();
+  return __libc_realloc(p, n);
+}
+void free(void* p) { __libc_free(p); }
+int posix_memalign(void** out, size_t align, size_t n) {
+  count();
+  *out = __libc_memalign(align, n);
+  return *out ? 0 : ENOMEM;
+}
+void* aligned_alloc(size_t align, size_t n) {
+  count();
+  return __libc_memalign(align, n);
+}
+void* memalign(size_t align, size_t n) {
+  count();
+  return __libc_memalign(align, n);
+}
+}
+
+void* operator new(size_t n) {
+  count();
+  if (void* p = __libc_malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](size_t n) { return operator new(n); }
+void* operator new(size_t n, std::align_val_t a) {
+  count();
+  if (void* p = __libc_memalign(static_cast<size_t>(a), n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](size_t n, std::align_val_t a) { return operator new(n, a); }
+void operator delete(void* p) noexcept { __libc_free(p); }
+void operator delete[](void* p) noexcept { __libc_free(p); }
+void operator delete(void* p, size_t) noexcept { __libc_free(p); }
+void operator delete[](void* p, size_t) noexcept { __libc_free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { __libc_free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { __libc_free(p); }
+void operator delete(void* p, size_t, std::align_val_t) noexcept { __libc_free(p); }
+void operator delete[](void* p, size_t, std::align_val_t) noexcept { __libc_free(p); }
+
+namespace {
+using namespace hygipo;
+
+/// Allocations made by `f` with the counter armed.
+template <class F>
+long allocations_in(F&& f) {
+  g_allocations = 0;
+  g_armed = true;
+  f();
+  g_armed = false;
+  return g_allocations.load();
+}
+
+TEST(AllocationCounter, CountsEigenAndStdAllocations) {
+  EXPECT_GE(allocations_in([] {
+              Vector v(1000);
+              v.setOnes();
+              std::vector<int> w(10);
+              EXPECT_EQ(v.sum(), 1000);
+            }),
+            2);
+}
+
+/// Steady-state updates on the quadcopter benchmark (short horizon, state constraints on,
+/// function-space damping on so every stage runs), for `threads` OpenMP threads of the
+/// learner's own loops. OpenBLAS runs single-threaded here: its threaded dsyrk allocates a job
+/// table on every call (OpenBLAS's driver/level3, outside hygipo), so with --threads 2 the CLI's
+/// update makes exactly those allocations (two dsyrk calls per rollout batch and one for the
+/// function-space metric).
+void expect_allocation_free_updates(int threads, double output_regularization) {
+  set_blas_threads(1);
+  quad::BenchmarkConfig cfg;
+  cfg.task.horizon = 60;
+  cfg.learner.output_regularization = output_regularization;
+  cfg.learner.threads = threads;
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  UpdateProblem problem{b.nominal, b.policy, b.task, cfg.learner, b.waypoints->spread()};
+  Learner learner(problem, 4);
+  Rng rng(7, 0), refs(7, 1);
+  Vector theta = b.policy->initial_parameters(rng);
+  std::vector<Trajectory> batch;
+  for (int i = 0; i < 4; ++i)
+    batch.push_back(b.real->rollout(*b.policy, theta, b.task.initial_state, b.waypoints->sample(refs),
+                                    b.task.horizon));
+  UpdateSummary summary;
+  Vector th = theta;
+  learner.update(batch, th, summary);  // warm-up: sizes every buffer
+  for (int k = 0; k < 3; ++k) {
+    th = theta;
+    learner.trust_region().restore(cfg.learner.trust_region.initial_radius);
+    const long n = allocations_in([&] { learner.update(batch, th, summary); });
+    EXPECT_EQ(n, 0) << "update " << k << " with " << threads << " thread(s) allocated " << n
+                    << " time(s); outcome " << to_string(summary.outcome) << ", attempts "
+                    << summary.attempts.size();
+    EXPECT_TRUE(summary.accepted());
+  }
+}
+
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateOneThread) { expect_allocation_free_updates(1, 1.0); }
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) { expect_allocation_free_updates(2, 1.0); }
+
+}  // namespace
