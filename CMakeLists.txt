@@ -26,7 +26,9 @@ endif()
 
 add_library(hygipo_core
   core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
-  core/src/lifted.cpp core/src/qp.cpp core/src/blas.cpp core/src/learner.cpp
+  core/src/lifted.cpp core/src/qp.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
+  core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
+  core/src/blas.cpp core/src/learner.cpp
   core/src/experiment.cpp core/src/external_system.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json

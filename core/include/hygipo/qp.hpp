@@ -45,6 +45,12 @@ struct QpSettings {
   /// A new constraint counts as linearly dependent on the active ones when the part of
   /// L⁻¹n orthogonal to them is below this fraction of |L⁻¹n|.
   double dependence_tol = 1e-10;
+  /// A box-pass KKT system (range-space VᵀV or null-space Schur complement) counts as singular
+  /// when its smallest Cholesky pivot is below this fraction of its largest.
+  double box_pass_pivot_tol = 1e-7;
+  /// Bordering H_FF by variable i fails when the new pivot² H_ii − |L⁻¹H_Fi|² is below this
+  /// fraction of H_ii (the reduced Hessian is numerically singular).
+  double factor_pivot_tol = 1e-14;
   /// Throws InputError naming the violated rule.
   void validate() const;
 };
@@ -61,9 +67,35 @@ struct RowBlock {
 enum class QpStatus { Solved, MaxIterations, Infeasible, NotFinite, Failed };
 std::string to_string(QpStatus s);
 
+/// Why a solve (or its block phase) stopped short of a KKT point. Each reason maps to one
+/// QpStatus (status_of); several reasons share `Failed`.
+enum class QpFailure {
+  None,                     ///< a KKT point was found
+  NonFiniteData,            ///< H or g holds a NaN or infinity (NotFinite)
+  NotPositiveDefinite,      ///< the Cholesky factorization of H failed (Failed)
+  ReducedNotPositiveDefinite,  ///< factoring or bordering H_FF failed (factor_pivot_tol) (Failed)
+  NonFiniteIterate,         ///< an iterate or multiplier became non-finite (NotFinite)
+  IterationLimit,           ///< max_iterations dual active-set iterations used up (MaxIterations)
+  InfeasibleConstraints,    ///< a violated constraint depends on the active ones and no
+                            ///< multiplier can drop: the constraints are infeasible (Infeasible)
+  // Block-phase exits (the exact phase then takes over; reported in QpResult::block_phase_exit).
+  BoxPassNoConvergence,     ///< the box pass's active set did not settle in pdas_max_iter
+  DependentConstraints,     ///< a box-pass KKT system was singular (box_pass_pivot_tol)
+  RowsWithoutFreeVariables, ///< working-set rows with every variable at a bound
+  BlockRoundLimit,          ///< max_block_rounds rounds without a KKT point
+};
+std::string to_string(QpFailure f);
+/// The status a solve ending for reason f reports.
+QpStatus status_of(QpFailure f);
+
 struct QpResult {
   Vector z;
   QpStatus status = QpStatus::Failed;
+  /// Why the solve ended: None when Solved, otherwise the specific reason behind `status`.
+  QpFailure failure = QpFailure::None;
+  /// Why the block phase handed over to the exact phase (None when it finished the solve or
+  /// did not run); the outcome of the solve is `failure`.
+  QpFailure block_phase_exit = QpFailure::None;
   double objective = 0;       ///< ½ zᵀHz + gᵀz
   int iterations = 0;         ///< dual active-set iterations plus box-pass iterations
   int active_rows = 0;        ///< rows in the final active set
@@ -79,15 +111,40 @@ struct QpResult {
 };
 
 /// Holds the factorization of H (and the unconstrained minimiser) so that the QP can be solved
-/// for several boxes and row sets at the cost of the active constraints only. H and g are
-/// referenced, not copied: they must outlive the solver.
+/// for several boxes and row sets at the cost of the active constraints only.
+///
+/// Lifecycle: construct (optionally with the size n to preallocate), setup(H, g) once per
+/// Hessian and gradient, then solve() any number of times (each solve after the first starts
+/// from the previous solution's active sets). Workspace is kept across calls: once a setup()
+/// and solve() have run at a size n and row-block shape, further setup() + solve(…, out) calls
+/// at that size and shape reuse it (tests/test_qp_alloc.cpp counts the heap allocations).
+///
+/// Borrowing: setup() keeps references to H and g, not copies: they must stay alive and
+/// unchanged until the next setup() or the solver's destruction. The row matrices of `blocks`
+/// are read only during the solve() call they are passed to; the warm start assumes that
+/// consecutive solves after one setup() see the same rows (only the box changes).
 class QpSolver {
  public:
+  /// An empty solver: setup() must run before solve().
+  QpSolver();
+  /// An empty solver with workspace for n variables.
+  explicit QpSolver(Index n);
+  /// QpSolver(H.rows()) followed by setup(H, g); H and g are borrowed as for setup().
   QpSolver(const Matrix& H, const Vector& g);
   ~QpSolver();
   QpSolver(const QpSolver&) = delete;
   QpSolver& operator=(const QpSolver&) = delete;
 
+  /// Factors H (H = LLᵀ) and computes the unconstrained minimiser −H⁻¹g; forgets the previous
+  /// solve's warm start. H (symmetric positive definite) and g are borrowed until the next
+  /// setup() or destruction. Problems with H or g are reported by solve(), not thrown.
+  void setup(const Matrix& H, const Vector& g);
+
+  /// Solves the QP with the box lb ≤ z ≤ ub and the rows of `blocks`, writing into `out`
+  /// (every field is overwritten; its vectors keep their storage when the sizes match).
+  void solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
+             const QpSettings& settings, QpResult& out);
+  /// As above, returning a fresh result.
   QpResult solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
                  const QpSettings& settings);
 

@@ -1,0 +1,135 @@
+#include "block_phase.hpp"
+
+#include <algorithm>
+
+#include "box_pass.hpp"
+
+namespace hygipo::qp_detail {
+
+/// Fills the objective and the residual violations of a finished solve.
+void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
+                                   const std::vector<RowBlock>& blocks, QpResult& res) {
+  const Vector& z = res.z;
+  res.objective = 0.5 * z.dot(H * z) + g.dot(z);
+  res.max_box_violation = std::max(0.0, std::max((z - ub).maxCoeff(), (lb - z).maxCoeff()));
+  res.max_row_violation = 0;
+  for (const auto& blk : blocks) {
+    if (blk.lo.size() == 0) continue;
+    const Vector cz = (*blk.rows) * z;
+    res.max_row_violation = std::max(
+        res.max_row_violation, std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
+  }
+}
+
+void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub) {
+  const Index n = res.z.size();
+  warm.z = res.z;
+  warm.active.assign(n, 0);
+  for (Index i = 0; i < n; ++i) warm.active[i] = res.z[i] >= ub[i] ? 1 : res.z[i] <= lb[i] ? -1 : 0;
+  warm.rows.clear();
+  for (size_t b = 0; b < res.row_duals.size(); ++b)
+    for (Index r = 0; r < res.row_duals[b].size(); ++r)
+      if (res.row_duals[b][r] != 0)
+        warm.rows.push_back({static_cast<int>(b), r, res.row_duals[b][r] > 0 ? 1 : -1});
+  warm.valid = true;
+}
+
+QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
+                      const Vector& ub, const std::vector<RowBlock>& blocks,
+                      const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
+                      RowCandidates& cand, BlockState& last, QpResult& res) {
+  const Matrix& H = *in.H;
+  const Vector& g = *in.g;
+  const Vector& z_unconstrained = *in.z_unconstrained;
+  const Index n = H.rows();
+  Vector z = z_unconstrained.cwiseMax(lb).cwiseMin(ub);
+  std::vector<Constraint> W;
+  Matrix E(0, n);
+  Vector e(0), y;
+  std::vector<int> active(n);
+  for (Index i = 0; i < n; ++i)
+    active[i] = z_unconstrained[i] > ub[i] ? 1 : z_unconstrained[i] < lb[i] ? -1 : 0;
+  std::vector<std::vector<char>> in_w(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
+  if (warm) {
+    z = warm->z.cwiseMax(lb).cwiseMin(ub);
+    active = warm->active;
+    for (const Constraint& c : warm->rows) {
+      const RowBlock& blk = blocks[c.block];
+      const Index k = E.rows();
+      E.conservativeResize(k + 1, n);
+      e.conservativeResize(k + 1);
+      E.row(k) = c.sign * blk.rows->row(c.index);
+      e[k] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+      W.push_back(c);
+      in_w[c.block][c.index] = 1;
+    }
+    y = Vector::Zero(E.rows());
+  }
+  cand.begin(blocks, n);
+  units.begin(*in.L);
+  PdasContext ctx{*in.L, z_unconstrained, chol, units};
+  const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
+  for (int round = 0; round < settings.max_block_rounds; ++round) {
+    const QpFailure failure = pdas(H, g, lb, ub, E, e, z, y, active, settings, ctx, res.iterations);
+    if (failure != QpFailure::None) return failure;
+    Index worst = -1;
+    for (Index j = 0; j < y.size(); ++j)
+      if (y[j] < -dual_tol && (worst < 0 || y[j] < y[worst])) worst = j;
+    if (worst >= 0) {
+      in_w[W[worst].block][W[worst].index] = 0;
+      W.erase(W.begin() + worst);
+      const Index m = E.rows();
+      for (Index j = worst; j + 1 < m; ++j) {
+        E.row(j) = E.row(j + 1);
+        e[j] = e[j + 1];
+        y[j] = y[j + 1];
+      }
+      E.conservativeResize(m - 1, n);
+      e.conservativeResize(m - 1);
+      y.conservativeResize(m - 1);
+      continue;
+    }
+    last = {z, active, W, y, true};
+    // The most violated candidate joins W; when none is violated, a full check.
+    const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
+    Constraint join{};
+    double best = 0;
+    bool found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+    if (!found) {
+      ++res.row_checks;
+      cand.full_check(z, settings.row_violation_tol, excluded);
+      found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+    }
+    if (found) {
+      const RowBlock& blk = blocks[join.block];
+      const Index k = E.rows();
+      E.conservativeResize(k + 1, n);
+      e.conservativeResize(k + 1);
+      y.conservativeResize(k + 1);
+      E.row(k) = join.sign * blk.rows->row(join.index);
+      e[k] = join.sign > 0 ? blk.hi[join.index] : -blk.lo[join.index];
+      y[k] = 0;
+      W.push_back(join);
+      in_w[join.block][join.index] = 1;
+      continue;
+    }
+    res.status = QpStatus::Solved;
+    res.z = z;
+    Vector grad = H * z + g;
+    if (E.rows() > 0) grad.noalias() += E.transpose() * y;
+    for (Index i = 0; i < n; ++i)
+      if (active[i] != 0) {
+        res.box_duals[i] = -grad[i];
+        ++res.active_bounds;
+      }
+    for (size_t j = 0; j < W.size(); ++j)
+      res.row_duals[W[j].block][W[j].index] = W[j].sign * y[static_cast<Index>(j)];
+    res.active_rows = static_cast<int>(W.size());
+    fill_objective_and_violations(H, g, lb, ub, blocks, res);
+    return QpFailure::None;
+  }
+  return QpFailure::BlockRoundLimit;
+}
+
+}  // namespace hygipo::qp_detail

@@ -1,0 +1,60 @@
+// The block phase of the QP solver (internal): the box pass with the rows handled in groups by
+// an outer active-set loop, and the warm start carried between solves.
+#pragma once
+
+#include <vector>
+
+#include "hygipo/qp.hpp"
+#include "row_candidates.hpp"
+#include "subset_cholesky.hpp"
+
+namespace hygipo::qp_detail {
+
+/// State of the block phase at its last KKT point of a restricted problem: box bounds decided
+/// by PDAS, the rows of W at equality with multipliers ≥ 0.
+struct BlockState {
+  Vector z;
+  std::vector<int> active;
+  std::vector<Constraint> rows;
+  Vector y;
+  bool valid = false;
+};
+
+/// The previous solve's solution and active sets (same H, g and rows; another box): the
+/// block phase starts from them when the trust-region loop re-solves with a smaller radius.
+struct WarmStart {
+  Vector z;
+  std::vector<int> active;
+  std::vector<Constraint> rows;
+  bool valid = false;
+};
+
+/// Records res (a solved problem with box [lb, ub]) as the next solve's warm start.
+void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub);
+
+/// The problem data shared by all solves after one setup (all borrowed).
+struct BlockPhaseInput {
+  const Matrix* H;
+  const Vector* g;
+  const Matrix* L;                ///< H = LLᵀ (lower triangle)
+  const Vector* z_unconstrained;  ///< −H⁻¹g
+};
+
+/// Block phase for problems with much of the box active: PDAS decides the bounds (many at
+/// once) while the rows are handled by an outer primal-dual active-set loop — the rows of W
+/// are equalities of the PDAS problem; a row whose multiplier has the wrong sign leaves W,
+/// the most violated row joins it. Starts from `warm` when given, else from the unconstrained
+/// minimiser clipped to the box. Returns None with `res` filled when it ends at a KKT point of
+/// the full problem; otherwise why it stopped, with `last` holding its last restricted KKT
+/// point (if any).
+QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
+                      const Vector& ub, const std::vector<RowBlock>& blocks,
+                      const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
+                      RowCandidates& cand, BlockState& last, QpResult& res);
+
+/// Fills the objective and the residual violations of a finished solve.
+void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
+                                   const Vector& ub, const std::vector<RowBlock>& blocks,
+                                   QpResult& res);
+
+}  // namespace hygipo::qp_detail

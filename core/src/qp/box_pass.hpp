@@ -1,0 +1,41 @@
+// The box pass of the QP solver (internal): a primal-dual active-set method on the bounds with
+// the working-set rows as equalities.
+#pragma once
+
+#include <vector>
+
+#include "hygipo/qp.hpp"
+#include "subset_cholesky.hpp"
+
+namespace hygipo::qp_detail {
+
+/// mean(diag H) is floored here before dividing by it (H = 0 would otherwise give c = ∞).
+constexpr double kDiagonalMeanFloor = 1e-300;
+
+/// What the PDAS iterations need besides H and g.
+struct PdasContext {
+  const Matrix& L_full;        ///< H = LLᵀ
+  const Vector& z_unconstrained;  ///< −H⁻¹g
+  SubsetCholesky& chol;        ///< factor of H_FF (null-space solves)
+  UnitSolves& units;           ///< L⁻¹e_i (range-space solves)
+};
+
+/// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box problem with
+/// equality rows,  min ½zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub,  E z = e.
+/// With μ = −(Hz + g + Eᵀy), index i is active at ub when z_i + cμ_i > ub_i (at lb when < lb_i);
+/// each iteration solves the problem with the active bounds A and the rows as equalities,
+/// N z = b with N = [e_iᵀ (i ∈ A); E], by whichever is cheaper:
+///  - null space: the Cholesky factor of H_FF (updated when F changes little), z_F from
+///    H_FF z_F = −g_F − H_FA z_A and the rows through the Schur complement E_F H_FF⁻¹ E_Fᵀ;
+///  - range space: the factor of the full H, V = L⁻¹Nᵀ, λ = (VᵀV)⁻¹(N z_u − b) and
+///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y.
+/// A fixed point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb,
+/// 0 free). Returns why it stopped short of a fixed point: the active set did not settle within
+/// pdas_max_iter, the rows cannot be met with the fixed variables (a KKT system singular by
+/// box_pass_pivot_tol, or no free variable left), H_FF not positive definite, or a non-finite
+/// iterate. `settings` supplies pdas_max_iter, pdas_dual_scale and box_pass_pivot_tol.
+QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
+               const Matrix& E, const Vector& e, Vector& z, Vector& y, std::vector<int>& active,
+               const QpSettings& settings, PdasContext& ctx, int& iterations);
+
+}  // namespace hygipo::qp_detail

@@ -1,0 +1,263 @@
+#include "dual_active_set.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace hygipo::qp_detail {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+}  // namespace
+
+DualActiveSet::DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
+              const std::vector<RowBlock>& blocks, const QpSettings& settings,
+              std::vector<int> fixed, SubsetCholesky& chol, Vector& z,
+              const std::vector<Constraint>& rows, const Vector& u)
+    : H_(H), g_(g), lb_(lb), ub_(ub), blocks_(blocks), s_(settings), sigma_(std::move(fixed)),
+      chol_(chol), z_(z), n_(H.rows()) {
+  cand_.begin(blocks, n_);
+  row_sign_.resize(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b) row_sign_[b].assign(blocks[b].lo.size(), 0);
+  U_.resize(n_, std::max<Index>(kInitialRowCapacity, 2 * static_cast<Index>(rows.size())));
+  for (size_t j = 0; j < rows.size(); ++j) {
+    Vector w = normal_on_free(rows[j]);
+    chol_.lower().solveInPlace(w);
+    U_.col(static_cast<Index>(j)).head(nf_()) = w;
+    rows_.push_back(rows[j]);
+    row_sign_[rows[j].block][rows[j].index] = static_cast<char>(rows[j].sign);
+  }
+  u_ = u.cwiseMax(0.0);
+}
+
+QpFailure DualActiveSet::run(bool z_is_minimiser, int& iterations, int& row_checks) {
+  if (!z_is_minimiser) {
+    if (!set_reduced_minimiser()) return QpFailure::NonFiniteIterate;
+    // Fixed variables whose multipliers are negative are released (A only shrinks).
+    while (true) {
+      const Vector grad = H_ * z_ + g_;
+      std::vector<Index> release;
+      for (Index i = 0; i < n_; ++i)
+        if (sigma_[i] != 0 && -sigma_[i] * grad[i] < 0) release.push_back(i);
+      if (release.empty()) break;
+      double lambda = 0;
+      for (Index i : release) {
+        if (--iterations < 0) return QpFailure::IterationLimit;
+        if (!chol_.append(i, lambda)) return QpFailure::ReducedNotPositiveDefinite;
+        sigma_[i] = 0;
+      }
+      if (!set_reduced_minimiser()) return QpFailure::NonFiniteIterate;
+    }
+  }
+  set_lagrangian_gradient();
+  bool checked = false;
+  while (true) {
+    Constraint p{};
+    if (!most_violated(p)) {
+      if (checked || full_row_check(row_checks)) return QpFailure::None;
+      checked = true;
+      continue;
+    }
+    checked = false;
+    const QpFailure failure = add(p, iterations);
+    if (failure != QpFailure::None) return failure;
+  }
+}
+
+bool DualActiveSet::set_reduced_minimiser() {
+  const std::vector<Index>& F = chol_.free();
+  Vector z_fixed = z_;
+  for (Index i : F) z_fixed[i] = 0;
+  const Vector hz = H_ * z_fixed;
+  Vector r(nf_());
+  for (Index a = 0; a < nf_(); ++a) r[a] = -g_[F[a]] - hz[F[a]];
+  chol_.solve_in_place(r);
+  for (Index a = 0; a < nf_(); ++a) z_[F[a]] = r[a];
+  return z_.allFinite();
+}
+
+double DualActiveSet::normal_entry(const Constraint& c, Index i) const {
+  if (c.block < 0) return i == c.index ? c.sign : 0.0;
+  return c.sign * (*blocks_[c.block].rows)(c.index, i);
+}
+
+Vector DualActiveSet::normal_on_free(const Constraint& c) const {
+  const std::vector<Index>& F = chol_.free();
+  Vector v(nf_());
+  if (c.block < 0) {
+    v.setZero();
+    v[chol_.pos(c.index)] = c.sign;
+  } else {
+    const auto row = blocks_[c.block].rows->row(c.index);
+    for (Index a = 0; a < nf_(); ++a) v[a] = c.sign * row[F[a]];
+  }
+  return v;
+}
+
+double DualActiveSet::violation(const Constraint& c) const {
+  if (c.block < 0) {
+    const Index i = c.index;
+    return c.sign > 0 ? z_[i] - ub_[i] : lb_[i] - z_[i];
+  }
+  const RowBlock& blk = blocks_[c.block];
+  const double cz = blk.rows->row(c.index).dot(z_);
+  return c.sign > 0 ? cz - blk.hi[c.index] : blk.lo[c.index] - cz;
+}
+
+bool DualActiveSet::most_violated(Constraint& p) {
+  double best = 0;
+  bool found = false;
+  for (Index i : chol_.free()) {
+    const double up = z_[i] - ub_[i], down = lb_[i] - z_[i];
+    if (up > s_.box_violation_tol && up > best) best = up, p = {-1, i, 1}, found = true;
+    if (down > s_.box_violation_tol && down > best) best = down, p = {-1, i, -1}, found = true;
+  }
+  const auto in_w = [this](int b, Index r) { return row_sign_[b][r] != 0; };
+  if (cand_.most_violated(z_, s_.row_violation_tol, in_w, best, p)) found = true;
+  return found;
+}
+
+bool DualActiveSet::full_row_check(int& row_checks) {
+  ++row_checks;
+  const auto in_w = [this](int b, Index r) { return row_sign_[b][r] != 0; };
+  return cand_.full_check(z_, s_.row_violation_tol, in_w);
+}
+
+bool DualActiveSet::free_variable(Index i, Vector& w, const Constraint& p) {
+  double lambda = 0;
+  const Index nf = nf_(), q = q_();
+  if (!chol_.append(i, lambda)) return false;
+  const auto l = chol_.border();
+  for (Index j = 0; j < q; ++j)
+    U_(nf, j) = (normal_entry(rows_[j], i) - l.dot(U_.col(j).head(nf))) / lambda;
+  const double wi = (normal_entry(p, i) - l.dot(w)) / lambda;
+  w.conservativeResize(nf + 1);
+  w[nf] = wi;
+  sigma_[i] = 0;
+  return true;
+}
+
+void DualActiveSet::fix_variable(Index i, int sign) {
+  chol_.remove(i, &U_, q_());
+  sigma_[i] = sign;
+  z_[i] = sign > 0 ? ub_[i] : lb_[i];
+}
+
+void DualActiveSet::remove_row(Index j) {
+  const Index q = q_(), nf = nf_();
+  row_sign_[rows_[j].block][rows_[j].index] = 0;
+  for (Index c = j; c + 1 < q; ++c) U_.col(c).head(nf) = U_.col(c + 1).head(nf);
+  for (Index c = j; c + 1 < q; ++c) u_[c] = u_[c + 1];
+  u_.conservativeResize(q - 1);
+  rows_.erase(rows_.begin() + j);
+}
+
+void DualActiveSet::set_lagrangian_gradient() {
+  grad_ = H_ * z_ + g_;
+  for (Index j = 0; j < q_(); ++j)
+    for (Index i = 0; i < n_; ++i)
+      if (sigma_[i] != 0) grad_[i] += u_[j] * normal_entry(rows_[j], i);
+}
+
+QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
+  Vector w = normal_on_free(p);
+  chol_.lower().solveInPlace(w);
+  double u_p = 0;
+  // Implicit multipliers of A, u_i = −σ_i ∂_iℒ, ∂ℒ = Hz + g + Σ_W u_w n_w + u_p n_p, advanced
+  // along the step with their rates d∂ℒ/dt = H dz + Σ_W du_w n_w + n_p.
+  std::vector<Index> fixed_idx;
+  for (Index i = 0; i < n_; ++i)
+    if (sigma_[i] != 0) fixed_idx.push_back(i);
+  Vector& grad = grad_;
+  Vector rate(n_), dz_full(n_);
+  while (true) {
+    if (--iterations < 0) return QpFailure::IterationLimit;
+    const Index nf = nf_(), q = q_();
+    const std::vector<Index>& F = chol_.free();
+    // du = −S⁻¹Uᵀw, w⊥ = w + U du, with one refinement step (near-parallel rows).
+    Vector du, w_perp = w;
+    if (q > 0) {
+      const auto U = U_.topLeftCorner(nf, q);
+      Eigen::LDLT<Matrix> S(U.transpose() * U);
+      du = -S.solve(U.transpose() * w);
+      w_perp.noalias() += U * du;
+      const Vector corr = -S.solve(U.transpose() * w_perp);
+      du += corr;
+      w_perp.noalias() += U * corr;
+    }
+    const double rho2 = w_perp.squaredNorm();
+    const bool dependent = std::sqrt(rho2) <= s_.dependence_tol * w.norm();
+    Vector dz_free = Vector::Zero(nf);
+    if (!dependent) {
+      dz_free = -w_perp;
+      chol_.upper().solveInPlace(dz_free);
+    }
+    double t_dual = kInf;
+    int drop_kind = 0;  // 1 = row of W, 2 = fixed variable
+    Index drop = -1;
+    for (Index j = 0; j < q; ++j)
+      if (du[j] < 0) {
+        const double t = u_[j] / -du[j];
+        if (t < t_dual) t_dual = t, drop = j, drop_kind = 1;
+      }
+    if (!fixed_idx.empty()) {
+      // (H dz)_i = Σ_F H(F_a, i) dz_a (H symmetric: column i is contiguous); the gathered sum
+      // costs |F| per fixed variable, the full dot product n.
+      const bool gather = 2 * nf < n_;
+      if (!gather) {
+        dz_full.setZero();
+        for (Index a = 0; a < nf; ++a) dz_full[F[a]] = dz_free[a];
+      }
+      for (Index i : fixed_idx) {
+        double hdz = 0;
+        if (gather) {
+          const double* col = H_.col(i).data();
+          for (Index a = 0; a < nf; ++a) hdz += col[F[a]] * dz_free[a];
+        } else {
+          hdz = H_.col(i).dot(dz_full);
+        }
+        double r = hdz + normal_entry(p, i);
+        for (Index j = 0; j < q; ++j) r += du[j] * normal_entry(rows_[j], i);
+        rate[i] = r;
+        const double u_i = std::max(-sigma_[i] * grad[i], 0.0), r_i = -sigma_[i] * r;
+        if (r_i < 0) {
+          const double t = u_i / -r_i;
+          if (t < t_dual) t_dual = t, drop = i, drop_kind = 2;
+        }
+      }
+    }
+    const double s_p = violation(p);
+    const double t_primal = dependent ? kInf : std::max(s_p, 0.0) / rho2;
+    if (!std::isfinite(t_dual) && !std::isfinite(t_primal)) return QpFailure::InfeasibleConstraints;
+    const double t = std::min(t_dual, t_primal);
+    if (!dependent && t > 0)
+      for (Index a = 0; a < nf; ++a) z_[F[a]] += t * dz_free[a];
+    if (q > 0) u_.head(q) += t * du;
+    u_p += t;
+    for (Index i : fixed_idx) grad[i] += t * rate[i];
+    if (!std::isfinite(u_p) || !z_.allFinite()) return QpFailure::NonFiniteIterate;
+    if (!dependent && t_primal <= t_dual) {
+      if (p.block < 0) {
+        fix_variable(p.index, p.sign);
+        grad_[p.index] = -p.sign * u_p;  // its multiplier is u_p
+      } else {
+        if (q >= U_.cols()) U_.conservativeResize(n_, 2 * U_.cols());
+        U_.col(q).head(nf) = w;
+        u_.conservativeResize(q + 1);
+        u_[q] = u_p;
+        rows_.push_back(p);
+        row_sign_[p.block][p.index] = static_cast<char>(p.sign);
+      }
+      return QpFailure::None;
+    }
+    if (drop_kind == 1) {
+      remove_row(drop);
+    } else {
+      if (!free_variable(drop, w, p)) return QpFailure::ReducedNotPositiveDefinite;
+      fixed_idx.erase(std::find(fixed_idx.begin(), fixed_idx.end(), drop));
+    }
+  }
+}
+
+}  // namespace hygipo::qp_detail

@@ -1,0 +1,100 @@
+// Cholesky factors for the QP solver (internal): the factor of a principal submatrix H_FF kept
+// up to date as variables join and leave F, and the columns L⁻¹e_i of the full factor.
+#pragma once
+
+#include <vector>
+
+#include "hygipo/types.hpp"
+
+namespace hygipo::qp_detail {
+
+/// A factorization from scratch replaces the updates when more than
+/// max(kMinUpdateChanges, |F| / kUpdateChangesDivisor) indices join or leave F: each update
+/// costs O(|F|²), the factorization |F|³/3, so beyond a few dozen changes the fresh
+/// factorization is cheaper and carries no accumulated rounding.
+constexpr Index kMinUpdateChanges = 4;
+constexpr Index kUpdateChangesDivisor = 64;
+
+/// Cholesky factor L of a principal submatrix H_FF, F an ordered subset of the variables. An
+/// index leaves by a rank-one update of the trailing block (H_F'F' = L'L'ᵀ with L' = L without
+/// row and column k, the trailing block absorbing column k below the diagonal) and joins by
+/// bordering (appended last). Vectors and matrices in the L⁻¹-transformed space ("carried")
+/// follow with the same rotations. Its storage is sized once per n and reused.
+class SubsetCholesky {
+ public:
+  /// Starts a solve on H (borrowed until the next begin()) with F empty. Bordering fails when
+  /// the new pivot² is at most pivot_tol · H_ii.
+  void begin(const Matrix& H, double pivot_tol);
+
+  /// Factors H_FF from scratch for F in the given order; false if not positive definite.
+  bool factor(const std::vector<Index>& free);
+  /// F = all variables in order, with a factor of H computed elsewhere.
+  void assign_full(const Matrix& L_full);
+  /// Brings F to `target` (any order; is_free_target flags its members), by updates when few
+  /// indices change and by a fresh factorization otherwise. False if H_FF is not positive
+  /// definite.
+  bool move_to(const std::vector<char>& is_free_target, const std::vector<Index>& target);
+
+  Index size() const { return static_cast<Index>(free_.size()); }
+  const std::vector<Index>& free() const { return free_; }
+  Index pos(Index i) const { return pos_[i]; }
+  auto lower() const { return L_.topLeftCorner(size(), size()).triangularView<Eigen::Lower>(); }
+  auto upper() const {
+    return L_.topLeftCorner(size(), size()).transpose().triangularView<Eigen::Upper>();
+  }
+  /// v ← H_FF⁻¹ v.
+  template <class V>
+  void solve_in_place(V&& v) const {
+    lower().solveInPlace(v);
+    upper().solveInPlace(v);
+  }
+
+  /// Removes variable i from F. `carry` (rows = |F|, in F order) holds L⁻¹-transformed
+  /// columns; they are rotated along and lose the row of i.
+  void remove(Index i, Matrix* carry = nullptr, Index carry_cols = 0);
+
+  /// Appends variable i to F. Returns false if H_FF would not be positive definite; on
+  /// success border() = L⁻¹H_{F,i} (over the old F) and λ = √(H_ii − |l|²) describe the new
+  /// last row of L, so that a carried column u = L⁻¹n extends by (n_i − lᵀu)/λ.
+  bool append(Index i, double& lambda);
+  /// l = L⁻¹H_{F,i} of the last append (valid until the next one).
+  auto border() const { return border_.head(border_size_); }
+
+ private:
+  void set_free(const std::vector<Index>& free);
+  const Matrix* H_ = nullptr;
+  double pivot_tol_ = 0;
+  Matrix L_;  // top-left |F|×|F|, lower triangle
+  std::vector<Index> free_;
+  std::vector<Index> pos_;
+  // Workspace.
+  Vector rotated_;          // the column of the leaving index below the diagonal, as rotated
+  Eigen::RowVectorXd carried_row_;  // the leaving index's row of `carry`, as rotated
+  Vector border_;
+  Index border_size_ = 0;
+  std::vector<Index> leave_, join_, all_;
+};
+
+/// Columns L⁻¹e_i of the factor of the full H (H = LLᵀ), computed on demand by one blocked
+/// triangular solve for all missing ones, and kept until the next begin().
+class UnitSolves {
+ public:
+  /// Forgets all columns; L (borrowed until the next begin()) is the factor to use.
+  void begin(const Matrix& L);
+  void ensure(const std::vector<Index>& idx);
+  auto col(Index i) const { return cols_.col(slot_[i]); }
+  Index missing(const std::vector<Index>& idx) const {
+    Index m = 0;
+    for (Index i : idx) m += slot_[i] < 0;
+    return m;
+  }
+
+ private:
+  const Matrix* L_ = nullptr;
+  std::vector<Index> slot_;
+  Matrix cols_;  // the first used_ columns are in use; capacity grows by doubling
+  Index used_ = 0;
+  std::vector<Index> missing_;
+};
+
+}  // namespace hygipo::qp_detail
