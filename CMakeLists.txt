@@ -78,6 +78,10 @@ if(HYGIPO_BUILD_TESTS)
   add_dependencies(hygipo_tests hygipo)
   include(GoogleTest)
   gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
+  # Its own executable: it replaces the C allocator with a counting one.
+  add_executable(hygipo_alloc_tests tests/test_qp_alloc.cpp)
+  target_link_libraries(hygipo_alloc_tests PRIVATE hygipo_core GTest::gtest_main)
+  gtest_discover_tests(hygipo_alloc_tests DISCOVERY_TIMEOUT 60)
   if(HYGIPO_BUILD_PYTHON)
     add_test(NAME python_tests
       COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)

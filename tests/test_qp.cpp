@@ -123,6 +123,7 @@ TEST_P(QpKkt, SolutionSatisfiesKktAndMatchesDirectProxQp) {
   if (seed % 3 != 0) EXPECT_GT(r.active_rows, 0);
   EXPECT_GT(r.active_bounds, 0);  // the trust region binds on these problems
   EXPECT_EQ(r.used_box_pass, phase == Phase::Default);
+  EXPECT_EQ(r.failure, QpFailure::None);
 }
 
 INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt,
@@ -157,6 +158,7 @@ TEST(Qp, IterationLimitIsReportedWithABoxFeasiblePoint) {
   s.max_iterations = 3;
   const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, s);
   EXPECT_EQ(r.status, QpStatus::MaxIterations);
+  EXPECT_EQ(r.failure, QpFailure::IterationLimit);
   EXPECT_TRUE(r.z.allFinite());
   EXPECT_LE(r.z.lpNorm<Eigen::Infinity>(), 0.1 + 1e-12);
 }
@@ -167,6 +169,59 @@ TEST(Qp, NonFiniteInputIsReportedNotThrown) {
   const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});
   EXPECT_EQ(r.status, QpStatus::NotFinite);
   EXPECT_TRUE(r.z.allFinite());
+}
+
+TEST(Qp, FailuresReportTheirReason) {
+  const RandomQp p = make_problem(2, 80, 6, 60, 0.3);
+  QpSettings s;
+  s.max_block_rounds = 0;
+  s.max_iterations = 1;
+  const QpResult limited = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, s);
+  EXPECT_EQ(limited.status, QpStatus::MaxIterations);
+  EXPECT_EQ(limited.failure, QpFailure::IterationLimit);
+
+  RandomQp bad = p;
+  bad.g[3] = std::numeric_limits<double>::infinity();
+  const QpResult non_finite = solve_qp(bad.H, bad.g, bad.lb, bad.ub, bad.blocks, QpSettings{});
+  EXPECT_EQ(non_finite.status, QpStatus::NotFinite);
+  EXPECT_EQ(non_finite.failure, QpFailure::NonFiniteData);
+
+  bad = p;
+  bad.H(4, 4) = -1.0;
+  const QpResult indefinite = solve_qp(bad.H, bad.g, bad.lb, bad.ub, bad.blocks, QpSettings{});
+  EXPECT_EQ(indefinite.status, QpStatus::Failed);
+  EXPECT_EQ(indefinite.failure, QpFailure::NotPositiveDefinite);
+
+  // A box pass allowed one iteration cannot settle: the block phase hands over with that
+  // reason and the exact phase still solves the problem.
+  QpSettings one_pdas_iteration;
+  one_pdas_iteration.pdas_max_iter = 1;
+  const QpResult handed_over = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, one_pdas_iteration);
+  EXPECT_TRUE(handed_over.used_box_pass);
+  EXPECT_EQ(handed_over.block_phase_exit, QpFailure::BoxPassNoConvergence);
+  expect_kkt(p, handed_over, 1e-7);
+  EXPECT_EQ(handed_over.failure, QpFailure::None);
+
+  EXPECT_EQ(to_string(QpFailure::IterationLimit), "iteration_limit");
+  EXPECT_EQ(status_of(QpFailure::InfeasibleConstraints), QpStatus::Infeasible);
+  EXPECT_EQ(status_of(QpFailure::DependentConstraints), QpStatus::Failed);
+}
+
+TEST(Qp, SetupAndSolveIntoAResultMatchTheOneShotSolve) {
+  const RandomQp p = make_problem(4, 80, 6, 60, 1.0);
+  const QpResult expected = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});
+  QpSolver solver(p.H.rows());
+  QpResult out;
+  const RandomQp other = make_problem(9, 80, 6, 60, 1.0);
+  solver.setup(other.H, other.g);  // a previous problem and its warm start are forgotten
+  solver.solve(other.lb, other.ub, other.blocks, QpSettings{}, out);
+  solver.setup(p.H, p.g);
+  solver.solve(p.lb, p.ub, p.blocks, QpSettings{}, out);
+  EXPECT_EQ(out.status, expected.status);
+  EXPECT_EQ(out.iterations, expected.iterations);
+  EXPECT_TRUE(out.z == expected.z);
+  EXPECT_EQ(out.objective, expected.objective);
+  EXPECT_THROW(QpSolver().solve(p.lb, p.ub, p.blocks, QpSettings{}), std::logic_error);
 }
 
 TEST(Qp, SettingsValidationNamesTheRule) {

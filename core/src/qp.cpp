@@ -84,6 +84,14 @@ struct QpSolver::Impl {
   UnitSolves units;
   RowCandidates candidates;
   BlockState last;
+  DualActiveSetWorkspace exact_workspace;
+  Vector exact_z, gradient;
+  std::vector<int> no_fixed;
+  std::vector<Constraint> no_rows;
+  Vector no_multipliers;
+  std::vector<char> is_free;
+  std::vector<Index> free_sorted;
+  ObjectiveWorkspace objective_workspace;
 
   void setup(const Matrix& H_, const Vector& g_) {
     H = &H_;
@@ -168,10 +176,12 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
     const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained};
     QpFailure exit = QpFailure::BlockRoundLimit;
     if (warm.valid)
-      exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, units, candidates, last, res);
+      exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, units, candidates, last, res,
+                         objective_workspace);
     if (!warm.valid || exit != QpFailure::None) {
       last.valid = false;
-      exit = block_phase(in, nullptr, lb, ub, blocks, settings, chol, units, candidates, last, res);
+      exit = block_phase(in, nullptr, lb, ub, blocks, settings, chol, units, candidates, last, res,
+                         objective_workspace);
     }
     if (exit == QpFailure::None) {
       remember(warm, res, lb, ub);
@@ -181,25 +191,27 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   }
   // Exact phase: from the block phase's last restricted KKT point, or from the unconstrained
   // minimiser.
-  Vector z;
-  std::vector<int> fixed(n, 0);
-  std::vector<Constraint> rows;
-  Vector u;
+  Vector& z = exact_z;
+  const std::vector<int>* fixed = &no_fixed;
+  const std::vector<Constraint>* rows = &no_rows;
+  const Vector* u = &no_multipliers;
+  no_fixed.assign(static_cast<size_t>(n), 0);
   if (last.valid) {
     z = last.z;
-    fixed = last.active;
-    rows = last.rows;
-    u = last.y;
-    std::vector<char> is_free(n);
-    std::vector<Index> free_sorted;
+    fixed = &last.active;
+    rows = &last.rows;
+    u = &last.y;
+    is_free.resize(static_cast<size_t>(n));
+    free_sorted.clear();
+    free_sorted.reserve(static_cast<size_t>(n));
     for (Index i = 0; i < n; ++i)
-      if ((is_free[i] = fixed[i] == 0)) free_sorted.push_back(i);
+      if ((is_free[i] = last.active[i] == 0)) free_sorted.push_back(i);
     if (!chol.move_to(is_free, free_sorted)) return fail(QpFailure::ReducedNotPositiveDefinite);
   } else {
     z = z_unconstrained;
     if (chol.size() != n) chol.assign_full(L());
   }
-  DualActiveSet das(H, g, lb, ub, blocks, settings, fixed, chol, z, rows, u);
+  DualActiveSet das(H, g, lb, ub, blocks, settings, *fixed, chol, z, *rows, *u, exact_workspace);
   int budget = settings.max_iterations;
   const QpFailure failure = das.run(last.valid, budget, res.row_checks);
   res.iterations += settings.max_iterations - std::max(budget, 0);
@@ -212,7 +224,9 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
     return;
   }
   // Duals: rows of W enter with y = sign·u; the box duals close the Lagrangian on A.
-  Vector grad = H * z + g;
+  Vector& grad = gradient;
+  grad.noalias() = H * z;
+  grad += g;
   for (size_t j = 0; j < das.active_rows().size(); ++j) {
     const Constraint& c = das.active_rows()[j];
     const double y = c.sign * das.row_multipliers()[static_cast<Index>(j)];
@@ -226,7 +240,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
       ++res.active_bounds;
     }
   res.z = z;
-  fill_objective_and_violations(H, g, lb, ub, blocks, res);
+  fill_objective_and_violations(H, g, lb, ub, blocks, res, objective_workspace);
   remember(warm, res, lb, ub);
 }
 

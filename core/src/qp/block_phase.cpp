@@ -6,16 +6,19 @@
 
 namespace hygipo::qp_detail {
 
-/// Fills the objective and the residual violations of a finished solve.
-void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
-                                   const std::vector<RowBlock>& blocks, QpResult& res) {
+void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
+                                   const Vector& ub, const std::vector<RowBlock>& blocks,
+                                   QpResult& res, ObjectiveWorkspace& ws) {
   const Vector& z = res.z;
-  res.objective = 0.5 * z.dot(H * z) + g.dot(z);
+  ws.hz.noalias() = H * z;
+  res.objective = 0.5 * z.dot(ws.hz) + g.dot(z);
   res.max_box_violation = std::max(0.0, std::max((z - ub).maxCoeff(), (lb - z).maxCoeff()));
   res.max_row_violation = 0;
   for (const auto& blk : blocks) {
     if (blk.lo.size() == 0) continue;
-    const Vector cz = (*blk.rows) * z;
+    if (ws.row_values.size() < blk.lo.size()) ws.row_values.resize(blk.lo.size());
+    auto cz = ws.row_values.head(blk.lo.size());
+    cz.noalias() = (*blk.rows) * z;
     res.max_row_violation = std::max(
         res.max_row_violation, std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
   }
@@ -37,7 +40,8 @@ void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vect
 QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
                       const Vector& ub, const std::vector<RowBlock>& blocks,
                       const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
-                      RowCandidates& cand, BlockState& last, QpResult& res) {
+                      RowCandidates& cand, BlockState& last, QpResult& res,
+                      ObjectiveWorkspace& objective_ws) {
   const Matrix& H = *in.H;
   const Vector& g = *in.g;
   const Vector& z_unconstrained = *in.z_unconstrained;
@@ -90,7 +94,12 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       y.conservativeResize(m - 1);
       continue;
     }
-    last = {z, active, W, y, true};
+    // Copied member by member so that last keeps its storage.
+    last.z = z;
+    last.active = active;
+    last.rows = W;
+    last.y = y;
+    last.valid = true;
     // The most violated candidate joins W; when none is violated, a full check.
     const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
     Constraint join{};
@@ -126,7 +135,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     for (size_t j = 0; j < W.size(); ++j)
       res.row_duals[W[j].block][W[j].index] = W[j].sign * y[static_cast<Index>(j)];
     res.active_rows = static_cast<int>(W.size());
-    fill_objective_and_violations(H, g, lb, ub, blocks, res);
+    fill_objective_and_violations(H, g, lb, ub, blocks, res, objective_ws);
     return QpFailure::None;
   }
   return QpFailure::BlockRoundLimit;

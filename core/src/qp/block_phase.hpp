@@ -29,6 +29,12 @@ struct WarmStart {
   bool valid = false;
 };
 
+/// Storage for fill_objective_and_violations.
+struct ObjectiveWorkspace {
+  Vector hz;          // Hz
+  Vector row_values;  // one block's C z
+};
+
 /// Records res (a solved problem with box [lb, ub]) as the next solve's warm start.
 void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub);
 
@@ -50,11 +56,12 @@ struct BlockPhaseInput {
 QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
                       const Vector& ub, const std::vector<RowBlock>& blocks,
                       const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
-                      RowCandidates& cand, BlockState& last, QpResult& res);
+                      RowCandidates& cand, BlockState& last, QpResult& res,
+                      ObjectiveWorkspace& objective_ws);
 
 /// Fills the objective and the residual violations of a finished solve.
 void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
                                    const Vector& ub, const std::vector<RowBlock>& blocks,
-                                   QpResult& res);
+                                   QpResult& res, ObjectiveWorkspace& ws);
 
 }  // namespace hygipo::qp_detail

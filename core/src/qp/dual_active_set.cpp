@@ -11,24 +11,61 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 }  // namespace
 
+void DualActiveSetWorkspace::begin(Index n, const std::vector<RowBlock>& blocks,
+                                   Index initial_rows) {
+  for (Vector* v : {&w, &w_perp, &dz_free, &dz_full, &rate, &z_fixed, &hz, &reduced_rhs, &grad})
+    if (v->size() != n) v->resize(n);
+  const Index capacity = std::max(kInitialRowCapacity, 2 * initial_rows);
+  if (U.rows() != n || U.cols() < capacity) U.resize(n, capacity);
+  row_sign.resize(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b)
+    row_sign[b].assign(static_cast<size_t>(blocks[b].lo.size()), 0);
+  rows.clear();
+  rows.reserve(static_cast<size_t>(capacity));
+  fixed_idx.reserve(static_cast<size_t>(n));
+  release.reserve(static_cast<size_t>(n));
+  candidates.begin(blocks, n);
+}
+
+DualActiveSetWorkspace::Gram& DualActiveSetWorkspace::gram(Index q) {
+  if (static_cast<Index>(grams.size()) <= q) grams.resize(static_cast<size_t>(q) + 1);
+  auto& entry = grams[static_cast<size_t>(q)];
+  if (!entry) {
+    entry = std::make_unique<Gram>();
+    entry->product.resize(q, q);
+    entry->ldlt = Eigen::LDLT<Matrix>(q);
+  }
+  return *entry;
+}
+
+/// Grows a row-quantity vector (multipliers and their steps) to hold `size` entries,
+/// keeping its contents.
+static void reserve_rows(Vector& v, Index size) {
+  if (v.size() < size) v.conservativeResize(std::max<Index>(size, 2 * v.size()));
+}
+
 DualActiveSet::DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
-              const std::vector<RowBlock>& blocks, const QpSettings& settings,
-              std::vector<int> fixed, SubsetCholesky& chol, Vector& z,
-              const std::vector<Constraint>& rows, const Vector& u)
-    : H_(H), g_(g), lb_(lb), ub_(ub), blocks_(blocks), s_(settings), sigma_(std::move(fixed)),
-      chol_(chol), z_(z), n_(H.rows()) {
-  cand_.begin(blocks, n_);
-  row_sign_.resize(blocks.size());
-  for (size_t b = 0; b < blocks.size(); ++b) row_sign_[b].assign(blocks[b].lo.size(), 0);
-  U_.resize(n_, std::max<Index>(kInitialRowCapacity, 2 * static_cast<Index>(rows.size())));
+                             const std::vector<RowBlock>& blocks, const QpSettings& settings,
+                             const std::vector<int>& fixed, SubsetCholesky& chol, Vector& z,
+                             const std::vector<Constraint>& rows, const Vector& u,
+                             DualActiveSetWorkspace& workspace)
+    : H_(H), g_(g), lb_(lb), ub_(ub), blocks_(blocks), s_(settings), ws_(workspace),
+      sigma_(workspace.sigma), chol_(chol), z_(z), n_(H.rows()), U_(workspace.U),
+      rows_(workspace.rows), u_(workspace.u), grad_(workspace.grad),
+      row_sign_(workspace.row_sign), cand_(workspace.candidates), w_(workspace.w) {
+  ws_.begin(n_, blocks, static_cast<Index>(rows.size()));
+  sigma_.assign(fixed.begin(), fixed.end());
   for (size_t j = 0; j < rows.size(); ++j) {
-    Vector w = normal_on_free(rows[j]);
+    normal_on_free(rows[j]);
+    auto w = w_.head(nf_());
     chol_.lower().solveInPlace(w);
     U_.col(static_cast<Index>(j)).head(nf_()) = w;
     rows_.push_back(rows[j]);
     row_sign_[rows[j].block][rows[j].index] = static_cast<char>(rows[j].sign);
   }
-  u_ = u.cwiseMax(0.0);
+  const auto q = static_cast<Index>(rows.size());
+  reserve_rows(u_, std::max<Index>(q, kInitialRowCapacity));
+  u_.head(q) = u.cwiseMax(0.0);
 }
 
 QpFailure DualActiveSet::run(bool z_is_minimiser, int& iterations, int& row_checks) {
@@ -36,8 +73,12 @@ QpFailure DualActiveSet::run(bool z_is_minimiser, int& iterations, int& row_chec
     if (!set_reduced_minimiser()) return QpFailure::NonFiniteIterate;
     // Fixed variables whose multipliers are negative are released (A only shrinks).
     while (true) {
-      const Vector grad = H_ * z_ + g_;
-      std::vector<Index> release;
+      // ∂_i f = (Hz + g)_i, in ws_.hz.
+      Vector& grad = ws_.hz;
+      grad.noalias() = H_ * z_;
+      grad += g_;
+      std::vector<Index>& release = ws_.release;
+      release.clear();
       for (Index i = 0; i < n_; ++i)
         if (sigma_[i] != 0 && -sigma_[i] * grad[i] < 0) release.push_back(i);
       if (release.empty()) break;
@@ -67,10 +108,12 @@ QpFailure DualActiveSet::run(bool z_is_minimiser, int& iterations, int& row_chec
 
 bool DualActiveSet::set_reduced_minimiser() {
   const std::vector<Index>& F = chol_.free();
-  Vector z_fixed = z_;
+  Vector& z_fixed = ws_.z_fixed;
+  z_fixed = z_;
   for (Index i : F) z_fixed[i] = 0;
-  const Vector hz = H_ * z_fixed;
-  Vector r(nf_());
+  Vector& hz = ws_.hz;
+  hz.noalias() = H_ * z_fixed;
+  auto r = ws_.reduced_rhs.head(nf_());
   for (Index a = 0; a < nf_(); ++a) r[a] = -g_[F[a]] - hz[F[a]];
   chol_.solve_in_place(r);
   for (Index a = 0; a < nf_(); ++a) z_[F[a]] = r[a];
@@ -82,9 +125,9 @@ double DualActiveSet::normal_entry(const Constraint& c, Index i) const {
   return c.sign * (*blocks_[c.block].rows)(c.index, i);
 }
 
-Vector DualActiveSet::normal_on_free(const Constraint& c) const {
+void DualActiveSet::normal_on_free(const Constraint& c) {
   const std::vector<Index>& F = chol_.free();
-  Vector v(nf_());
+  auto v = w_.head(nf_());
   if (c.block < 0) {
     v.setZero();
     v[chol_.pos(c.index)] = c.sign;
@@ -92,7 +135,6 @@ Vector DualActiveSet::normal_on_free(const Constraint& c) const {
     const auto row = blocks_[c.block].rows->row(c.index);
     for (Index a = 0; a < nf_(); ++a) v[a] = c.sign * row[F[a]];
   }
-  return v;
 }
 
 double DualActiveSet::violation(const Constraint& c) const {
@@ -124,16 +166,15 @@ bool DualActiveSet::full_row_check(int& row_checks) {
   return cand_.full_check(z_, s_.row_violation_tol, in_w);
 }
 
-bool DualActiveSet::free_variable(Index i, Vector& w, const Constraint& p) {
+bool DualActiveSet::free_variable(Index i, const Constraint& p) {
   double lambda = 0;
   const Index nf = nf_(), q = q_();
   if (!chol_.append(i, lambda)) return false;
   const auto l = chol_.border();
   for (Index j = 0; j < q; ++j)
     U_(nf, j) = (normal_entry(rows_[j], i) - l.dot(U_.col(j).head(nf))) / lambda;
-  const double wi = (normal_entry(p, i) - l.dot(w)) / lambda;
-  w.conservativeResize(nf + 1);
-  w[nf] = wi;
+  const double wi = (normal_entry(p, i) - l.dot(w_.head(nf))) / lambda;
+  w_[nf] = wi;
   sigma_[i] = 0;
   return true;
 }
@@ -149,46 +190,66 @@ void DualActiveSet::remove_row(Index j) {
   row_sign_[rows_[j].block][rows_[j].index] = 0;
   for (Index c = j; c + 1 < q; ++c) U_.col(c).head(nf) = U_.col(c + 1).head(nf);
   for (Index c = j; c + 1 < q; ++c) u_[c] = u_[c + 1];
-  u_.conservativeResize(q - 1);
   rows_.erase(rows_.begin() + j);
 }
 
 void DualActiveSet::set_lagrangian_gradient() {
-  grad_ = H_ * z_ + g_;
+  grad_.noalias() = H_ * z_;
+  grad_ += g_;
   for (Index j = 0; j < q_(); ++j)
     for (Index i = 0; i < n_; ++i)
       if (sigma_[i] != 0) grad_[i] += u_[j] * normal_entry(rows_[j], i);
 }
 
 QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
-  Vector w = normal_on_free(p);
-  chol_.lower().solveInPlace(w);
+  normal_on_free(p);
+  chol_.lower().solveInPlace(w_.head(nf_()));
   double u_p = 0;
   // Implicit multipliers of A, u_i = −σ_i ∂_iℒ, ∂ℒ = Hz + g + Σ_W u_w n_w + u_p n_p, advanced
   // along the step with their rates d∂ℒ/dt = H dz + Σ_W du_w n_w + n_p.
-  std::vector<Index> fixed_idx;
+  std::vector<Index>& fixed_idx = ws_.fixed_idx;
+  fixed_idx.clear();
   for (Index i = 0; i < n_; ++i)
     if (sigma_[i] != 0) fixed_idx.push_back(i);
   Vector& grad = grad_;
-  Vector rate(n_), dz_full(n_);
+  Vector& rate = ws_.rate;
+  Vector& dz_full = ws_.dz_full;
   while (true) {
     if (--iterations < 0) return QpFailure::IterationLimit;
     const Index nf = nf_(), q = q_();
     const std::vector<Index>& F = chol_.free();
     // du = −S⁻¹Uᵀw, w⊥ = w + U du, with one refinement step (near-parallel rows).
-    Vector du, w_perp = w;
+    const auto w = w_.head(nf);
+    auto w_perp = ws_.w_perp.head(nf);
+    w_perp = w;
+    reserve_rows(ws_.du, q);
+    auto du = ws_.du.head(q);
     if (q > 0) {
       const auto U = U_.topLeftCorner(nf, q);
-      Eigen::LDLT<Matrix> S(U.transpose() * U);
-      du = -S.solve(U.transpose() * w);
+      DualActiveSetWorkspace::Gram& gram = ws_.gram(q);
+      gram.product.noalias() = U.transpose() * U;
+      Eigen::LDLT<Matrix>& S = gram.ldlt;
+      S.compute(gram.product);
+      reserve_rows(ws_.gram_rhs, q);
+      reserve_rows(ws_.gram_solution, q);
+      reserve_rows(ws_.correction, q);
+      auto rhs = ws_.gram_rhs.head(q);
+      auto solution = ws_.gram_solution.head(q);
+      rhs.noalias() = U.transpose() * w;
+      solution = S.solve(rhs);
+      du = -solution;
       w_perp.noalias() += U * du;
-      const Vector corr = -S.solve(U.transpose() * w_perp);
+      rhs.noalias() = U.transpose() * w_perp;
+      solution = S.solve(rhs);
+      auto corr = ws_.correction.head(q);
+      corr = -solution;
       du += corr;
       w_perp.noalias() += U * corr;
     }
     const double rho2 = w_perp.squaredNorm();
     const bool dependent = std::sqrt(rho2) <= s_.dependence_tol * w.norm();
-    Vector dz_free = Vector::Zero(nf);
+    auto dz_free = ws_.dz_free.head(nf);
+    dz_free.setZero();
     if (!dependent) {
       dz_free = -w_perp;
       chol_.upper().solveInPlace(dz_free);
@@ -244,7 +305,7 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
       } else {
         if (q >= U_.cols()) U_.conservativeResize(n_, 2 * U_.cols());
         U_.col(q).head(nf) = w;
-        u_.conservativeResize(q + 1);
+        reserve_rows(u_, q + 1);
         u_[q] = u_p;
         rows_.push_back(p);
         row_sign_[p.block][p.index] = static_cast<char>(p.sign);
@@ -254,7 +315,7 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
     if (drop_kind == 1) {
       remove_row(drop);
     } else {
-      if (!free_variable(drop, w, p)) return QpFailure::ReducedNotPositiveDefinite;
+      if (!free_variable(drop, p)) return QpFailure::ReducedNotPositiveDefinite;
       fixed_idx.erase(std::find(fixed_idx.begin(), fixed_idx.end(), drop));
     }
   }

@@ -2,6 +2,8 @@
 // the active bounds eliminated.
 #pragma once
 
+#include <Eigen/Cholesky>
+#include <memory>
 #include <vector>
 
 #include "hygipo/qp.hpp"
@@ -26,6 +28,34 @@ constexpr Index kInitialRowCapacity = 8;
 /// is satisfied: a row joins W, a bound's variable joins A. Every iterate minimizes the
 /// objective subject to its active set with all multipliers ≥ 0, so when no constraint is
 /// violated the KKT conditions hold (Goldfarb & Idnani 1983).
+///
+/// The method's storage lives in a DualActiveSetWorkspace that outlives it, so that a solve
+/// after the first at the same size reuses it.
+struct DualActiveSetWorkspace {
+  /// Starts a solve with n variables and the rows of `blocks`.
+  void begin(Index n, const std::vector<RowBlock>& blocks, Index initial_rows);
+  /// The LDLᵀ factorization of the q×q Gram matrix UᵀU and its storage, one per q met so far
+  /// (the factorization keeps its storage only while its size stays the same).
+  struct Gram {
+    Matrix product;
+    Eigen::LDLT<Matrix> ldlt;
+  };
+  Gram& gram(Index q);
+
+  std::vector<int> sigma;       // per variable: +1 fixed at ub, −1 at lb, 0 free
+  Matrix U;                     // top-left |F|×|W|: L⁻¹N; column capacity doubles
+  std::vector<Constraint> rows;  // W
+  Vector u;                     // head |W|: multipliers of W
+  Vector grad;                  // ∂ℒ, valid on the fixed variables
+  std::vector<std::vector<char>> row_sign;  // sign of each row in W, 0 outside
+  RowCandidates candidates;
+  // Per-step vectors (capacity n, or |W| for the row quantities).
+  Vector w, w_perp, dz_free, dz_full, rate, z_fixed, hz, reduced_rhs;
+  Vector du, correction, gram_rhs, gram_solution;
+  std::vector<Index> fixed_idx, release;
+  std::vector<std::unique_ptr<Gram>> grams;
+};
+
 class DualActiveSet {
  public:
   /// Starts from z with `fixed` (σ per variable, 0 = free; chol factors H_FF) and the active
@@ -34,13 +64,14 @@ class DualActiveSet {
   /// it); otherwise `rows` must be empty and z_F is computed.
   DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                 const std::vector<RowBlock>& blocks, const QpSettings& settings,
-                std::vector<int> fixed, SubsetCholesky& chol, Vector& z,
-                const std::vector<Constraint>& rows, const Vector& u);
+                const std::vector<int>& fixed, SubsetCholesky& chol, Vector& z,
+                const std::vector<Constraint>& rows, const Vector& u,
+                DualActiveSetWorkspace& workspace);
 
   QpFailure run(bool z_is_minimiser, int& iterations, int& row_checks);
 
   const std::vector<Constraint>& active_rows() const { return rows_; }
-  const Vector& row_multipliers() const { return u_; }
+  auto row_multipliers() const { return u_.head(q_()); }
   const std::vector<int>& fixed() const { return sigma_; }
 
  private:
@@ -52,7 +83,8 @@ class DualActiveSet {
 
   double normal_entry(const Constraint& c, Index i) const;
 
-  Vector normal_on_free(const Constraint& c) const;
+  /// The normal of c restricted to F (in F order) into w_.head(|F|).
+  void normal_on_free(const Constraint& c);
 
   double violation(const Constraint& c) const;
 
@@ -63,7 +95,7 @@ class DualActiveSet {
   bool full_row_check(int& row_checks);
 
   /// Frees fixed variable i (appended to F), extending U and the transformed normal w of p.
-  bool free_variable(Index i, Vector& w, const Constraint& p);
+  bool free_variable(Index i, const Constraint& p);
 
   void fix_variable(Index i, int sign);
 
@@ -82,16 +114,18 @@ class DualActiveSet {
   const Vector& ub_;
   const std::vector<RowBlock>& blocks_;
   const QpSettings& s_;
-  std::vector<int> sigma_;  // per variable: +1 fixed at ub, −1 at lb, 0 free
-  SubsetCholesky& chol_;    // factor of H_FF
+  DualActiveSetWorkspace& ws_;
+  std::vector<int>& sigma_;  // per variable: +1 fixed at ub, −1 at lb, 0 free
+  SubsetCholesky& chol_;     // factor of H_FF
   Vector& z_;
   Index n_;
-  Matrix U_;                      // top-left |F|×|W|: L⁻¹N
-  std::vector<Constraint> rows_;  // W
-  Vector u_;                      // multipliers of W
-  Vector grad_;                   // ∂ℒ, valid on the fixed variables
-  std::vector<std::vector<char>> row_sign_;  // sign of each row in W, 0 outside
-  RowCandidates cand_;
+  Matrix& U_;                      // top-left |F|×|W|: L⁻¹N
+  std::vector<Constraint>& rows_;  // W
+  Vector& u_;                      // head |W|: multipliers of W
+  Vector& grad_;                   // ∂ℒ, valid on the fixed variables
+  std::vector<std::vector<char>>& row_sign_;  // sign of each row in W, 0 outside
+  RowCandidates& cand_;
+  Vector& w_;  // head |F|: L⁻¹n_p of the constraint being added
 };
 
 }  // namespace hygipo::qp_detail

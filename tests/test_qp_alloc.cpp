@@ -1,0 +1,167 @@
+// A steady-state QP solve allocates no heap memory: after one warm-up setup() + solve() at a
+// size and row-block shape, further setup() + solve(…, out) calls at that size reuse the
+// solver's workspace and the result's storage. Counted at the C allocator (malloc and friends
+// are interposed for this executable only), so that Eigen's allocations — which go to malloc,
+// not to operator new — count as well as the standard library's.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstddef>
+#include <limits>
+
+#include "hygipo/qp.hpp"
+#include "hygipo/rng.hpp"
+
+extern "C" {
+void* __libc_malloc(std::size_t size);
+void* __libc_calloc(std::size_t count, std::size_t size);
+void* __libc_realloc(void* p, std::size_t size);
+void* __libc_memalign(std::size_t alignment, std::size_t size);
+void __libc_free(void* p);
+}
+
+namespace {
+std::atomic<bool> counting{false};
+std::atomic<long> allocations{0};
+void note_allocation() {
+  if (counting.load(std::memory_order_relaxed)) allocations.fetch_add(1, std::memory_order_relaxed);
+}
+}  // namespace
+
+extern "C" {
+void* malloc(std::size_t size) {
+  note_allocation();
+  return __libc_malloc(size);
+}
+void* calloc(std::size_t count, std::size_t size) {
+  note_allocation();
+  return __libc_calloc(count, size);
+}
+void* realloc(void* p, std::size_t size) {
+  note_allocation();
+  return __libc_realloc(p, size);
+}
+void* aligned_alloc(std::size_t alignment, std::size_t size) {
+  note_allocation();
+  return __libc_memalign(alignment, size);
+}
+void* memalign(std::size_t alignment, std::size_t size) {
+  note_allocation();
+  return __libc_memalign(alignment, size);
+}
+int posix_memalign(void** out, std::size_t alignment, std::size_t size) {
+  note_allocation();
+  *out = __libc_memalign(alignment, size);
+  return *out ? 0 : 12;  // ENOMEM
+}
+void free(void* p) { __libc_free(p); }
+}
+
+namespace {
+using namespace hygipo;
+
+/// Heap allocations made by f.
+template <class F>
+long allocations_in(F&& f) {
+  allocations = 0;
+  counting = true;
+  f();
+  counting = false;
+  return allocations.load();
+}
+
+/// An update-shaped problem: low-rank curvature plus a small ridge, a box that binds on much
+/// of z, two blocks of unrelated rows and one block of time-step rows (stride) some of which
+/// become active.
+struct Problem {
+  Matrix H, C1, C2, C3;
+  Vector g;
+  std::vector<RowBlock> blocks;
+};
+
+Problem make_problem(std::uint64_t seed, int n, int rank) {
+  Rng rng(seed, 0);
+  Problem p;
+  Matrix V(rank, n);
+  for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1, 1);
+  p.H = V.transpose() * V;
+  p.H.diagonal().array() += 1e-2 * p.H.diagonal().mean();
+  p.g.resize(n);
+  for (int i = 0; i < n; ++i) p.g[i] = rng.uniform(-5, 5);
+  const int rows = 300, stride = 20, steps = 10;
+  p.C1.resize(rows, n);
+  p.C2.resize(rows / 2, n);
+  for (Index i = 0; i < p.C1.size(); ++i) p.C1.data()[i] = rng.uniform(-1, 1);
+  for (Index i = 0; i < p.C2.size(); ++i) p.C2.data()[i] = rng.uniform(-1, 1);
+  RowBlock b1{&p.C1, Vector(rows), Vector(rows)};
+  for (int r = 0; r < rows; ++r) {
+    b1.lo[r] = -rng.uniform(0.2, 1.0);
+    b1.hi[r] = r % 5 == 0 ? std::numeric_limits<double>::infinity() : rng.uniform(0.2, 1.0);
+  }
+  RowBlock b2{&p.C2, Vector::Constant(rows / 2, -1.0), Vector::Constant(rows / 2, 1.0)};
+  // Row r + stride is row r drifted a little: one quantity over consecutive time steps.
+  p.C3.resize(stride * steps, n);
+  for (int c = 0; c < stride; ++c) {
+    Vector row(n);
+    for (int i = 0; i < n; ++i) row[i] = rng.uniform(-1, 1);
+    for (int k = 0; k < steps; ++k) {
+      for (int i = 0; i < n; ++i) row[i] += 0.1 * rng.uniform(-1, 1);
+      p.C3.row(c + k * stride) = row.transpose();
+    }
+  }
+  RowBlock b3{&p.C3, Vector::Constant(stride * steps, -1.0), Vector::Constant(stride * steps, 1.0),
+              stride};
+  p.blocks = {b1, b2, b3};
+  return p;
+}
+
+/// One learner-like update: setup, then solves at shrinking trust radii (the block phase with
+/// its warm start), then the exact phase alone at the last radius.
+void update(QpSolver& solver, const Problem& p, Vector& lb, Vector& ub, QpResult& out,
+            QpResult& exact_out, QpSettings& exact) {
+  solver.setup(p.H, p.g);
+  for (double radius : {0.2, 0.1, 0.05}) {
+    lb.setConstant(-radius);
+    ub.setConstant(radius);
+    solver.solve(lb, ub, p.blocks, QpSettings{}, out);
+  }
+  solver.solve(lb, ub, p.blocks, exact, exact_out);
+}
+
+TEST(QpAlloc, SteadyStateSetupAndSolveAllocateNothing) {
+  const int n = 300;
+  const Problem p = make_problem(7, n, 25);
+  QpSolver solver(n);
+  Vector lb(n), ub(n);
+  QpResult out, exact_out;
+  QpSettings exact;
+  exact.max_block_rounds = 0;
+  update(solver, p, lb, ub, out, exact_out, exact);  // warm-up: workspace and result storage
+  // The problem exercises both phases and has active bounds and rows.
+  ASSERT_EQ(out.status, QpStatus::Solved);
+  ASSERT_EQ(exact_out.status, QpStatus::Solved);
+  ASSERT_TRUE(out.used_box_pass);
+  ASSERT_FALSE(exact_out.used_box_pass);
+  ASSERT_GT(out.active_bounds, 0);
+  ASSERT_GT(out.active_rows, 0);
+  ASSERT_GT(exact_out.active_rows, 0);
+  const QpResult first = out;
+  const long counted =
+      allocations_in([&] { update(solver, p, lb, ub, out, exact_out, exact); });
+  EXPECT_EQ(counted, 0);
+  // The reused storage gives the same answer.
+  EXPECT_EQ(out.iterations, first.iterations);
+  EXPECT_TRUE(out.z == first.z);
+}
+
+TEST(QpAlloc, CounterSeesAllocations) {
+  // The interposed allocator counts: a fresh Eigen vector and a std::vector allocate.
+  const long counted = allocations_in([] {
+    Vector v = Vector::Zero(1000);
+    std::vector<int> w(1000);
+    EXPECT_EQ(v.size() + static_cast<Index>(w.size()), 2000);
+  });
+  EXPECT_EQ(counted, 2);
+}
+
+}  // namespace
