@@ -81,8 +81,7 @@ struct QpSolver::Impl {
   WarmStart warm;
   // Workspace of solve(), kept between calls.
   SubsetCholesky chol;
-  UnitSolves units;
-  RowCandidates candidates;
+  BlockPhaseWorkspace block_workspace;
   BlockState last;
   DualActiveSetWorkspace exact_workspace;
   Vector exact_z, gradient;
@@ -91,7 +90,6 @@ struct QpSolver::Impl {
   Vector no_multipliers;
   std::vector<char> is_free;
   std::vector<Index> free_sorted;
-  ObjectiveWorkspace objective_workspace;
 
   void setup(const Matrix& H_, const Vector& g_) {
     H = &H_;
@@ -176,12 +174,10 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
     const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained};
     QpFailure exit = QpFailure::BlockRoundLimit;
     if (warm.valid)
-      exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, units, candidates, last, res,
-                         objective_workspace);
+      exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, block_workspace, last, res);
     if (!warm.valid || exit != QpFailure::None) {
       last.valid = false;
-      exit = block_phase(in, nullptr, lb, ub, blocks, settings, chol, units, candidates, last, res,
-                         objective_workspace);
+      exit = block_phase(in, nullptr, lb, ub, blocks, settings, chol, block_workspace, last, res);
     }
     if (exit == QpFailure::None) {
       remember(warm, res, lb, ub);
@@ -240,7 +236,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
       ++res.active_bounds;
     }
   res.z = z;
-  fill_objective_and_violations(H, g, lb, ub, blocks, res, objective_workspace);
+  fill_objective_and_violations(H, g, lb, ub, blocks, res, block_workspace.objective);
   remember(warm, res, lb, ub);
 }
 

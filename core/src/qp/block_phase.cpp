@@ -2,7 +2,6 @@
 
 #include <algorithm>
 
-#include "box_pass.hpp"
 
 namespace hygipo::qp_detail {
 
@@ -39,30 +38,34 @@ void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vect
 
 QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
                       const Vector& ub, const std::vector<RowBlock>& blocks,
-                      const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
-                      RowCandidates& cand, BlockState& last, QpResult& res,
-                      ObjectiveWorkspace& objective_ws) {
+                      const QpSettings& settings, SubsetCholesky& chol,
+                      BlockPhaseWorkspace& ws, BlockState& last, QpResult& res) {
   const Matrix& H = *in.H;
   const Vector& g = *in.g;
   const Vector& z_unconstrained = *in.z_unconstrained;
   const Index n = H.rows();
-  Vector z = z_unconstrained.cwiseMax(lb).cwiseMin(ub);
-  std::vector<Constraint> W;
+  Vector& z = ws.z;
+  z = z_unconstrained.cwiseMax(lb).cwiseMin(ub);
+  std::vector<Constraint>& W = ws.W;
+  W.clear();
   Matrix E(0, n);
   Vector e(0), y;
-  std::vector<int> active(n);
+  std::vector<int>& active = ws.active;
+  active.resize(static_cast<size_t>(n));
   for (Index i = 0; i < n; ++i)
     active[i] = z_unconstrained[i] > ub[i] ? 1 : z_unconstrained[i] < lb[i] ? -1 : 0;
-  std::vector<std::vector<char>> in_w(blocks.size());
+  std::vector<std::vector<char>>& in_w = ws.in_w;
+  in_w.resize(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
   if (warm) {
     z = warm->z.cwiseMax(lb).cwiseMin(ub);
     active = warm->active;
+    // E and e are sized once and filled row by row (every row is written).
+    E.resize(static_cast<Index>(warm->rows.size()), n);
+    e.resize(static_cast<Index>(warm->rows.size()));
     for (const Constraint& c : warm->rows) {
       const RowBlock& blk = blocks[c.block];
-      const Index k = E.rows();
-      E.conservativeResize(k + 1, n);
-      e.conservativeResize(k + 1);
+      const auto k = static_cast<Index>(W.size());
       E.row(k) = c.sign * blk.rows->row(c.index);
       e[k] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
       W.push_back(c);
@@ -70,9 +73,10 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     }
     y = Vector::Zero(E.rows());
   }
+  RowCandidates& cand = ws.candidates;
   cand.begin(blocks, n);
-  units.begin(*in.L);
-  PdasContext ctx{*in.L, z_unconstrained, chol, units};
+  ws.units.begin(*in.L);
+  PdasContext ctx{*in.L, z_unconstrained, chol, ws.units, ws.box_pass};
   const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
   for (int round = 0; round < settings.max_block_rounds; ++round) {
     const QpFailure failure = pdas(H, g, lb, ub, E, e, z, y, active, settings, ctx, res.iterations);
@@ -125,7 +129,9 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     }
     res.status = QpStatus::Solved;
     res.z = z;
-    Vector grad = H * z + g;
+    Vector& grad = ws.gradient;
+    grad.noalias() = H * z;
+    grad += g;
     if (E.rows() > 0) grad.noalias() += E.transpose() * y;
     for (Index i = 0; i < n; ++i)
       if (active[i] != 0) {
@@ -135,7 +141,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     for (size_t j = 0; j < W.size(); ++j)
       res.row_duals[W[j].block][W[j].index] = W[j].sign * y[static_cast<Index>(j)];
     res.active_rows = static_cast<int>(W.size());
-    fill_objective_and_violations(H, g, lb, ub, blocks, res, objective_ws);
+    fill_objective_and_violations(H, g, lb, ub, blocks, res, ws.objective);
     return QpFailure::None;
   }
   return QpFailure::BlockRoundLimit;

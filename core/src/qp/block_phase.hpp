@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "hygipo/qp.hpp"
+#include "box_pass.hpp"
 #include "row_candidates.hpp"
 #include "subset_cholesky.hpp"
 
@@ -38,6 +39,18 @@ struct ObjectiveWorkspace {
 /// Records res (a solved problem with box [lb, ub]) as the next solve's warm start.
 void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub);
 
+/// Storage of the block phase, kept between calls.
+struct BlockPhaseWorkspace {
+  UnitSolves units;
+  RowCandidates candidates;
+  BoxPassWorkspace box_pass;
+  ObjectiveWorkspace objective;
+  Vector z, gradient;
+  std::vector<Constraint> W;
+  std::vector<int> active;
+  std::vector<std::vector<char>> in_w;
+};
+
 /// The problem data shared by all solves after one setup (all borrowed).
 struct BlockPhaseInput {
   const Matrix* H;
@@ -55,9 +68,8 @@ struct BlockPhaseInput {
 /// point (if any).
 QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
                       const Vector& ub, const std::vector<RowBlock>& blocks,
-                      const QpSettings& settings, SubsetCholesky& chol, UnitSolves& units,
-                      RowCandidates& cand, BlockState& last, QpResult& res,
-                      ObjectiveWorkspace& objective_ws);
+                      const QpSettings& settings, SubsetCholesky& chol,
+                      BlockPhaseWorkspace& ws, BlockState& last, QpResult& res);
 
 /// Fills the objective and the residual violations of a finished solve.
 void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,

@@ -11,13 +11,22 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   const Index n = H.rows(), nw = E.rows();
   const double c = settings.pdas_dual_scale / std::max(H.diagonal().mean(), kDiagonalMeanFloor);
   if (y.size() != nw) y = Vector::Zero(nw);
-  Vector mu = -(H * z + g);
+  // μ = −(Hz + g), with Hz formed in place.
+  Vector& mu = ctx.ws.mu;
+  mu.noalias() = H * z;
+  mu = -(mu + g);
   if (nw > 0) mu.noalias() -= E.transpose() * y;
   for (Index i = 0; i < n; ++i)
     if (active[i] == 0) mu[i] = 0;
-  std::vector<int> next(n);
-  std::vector<char> is_free(n);
-  std::vector<Index> free_sorted, fixed_idx;
+  std::vector<int>& next = ctx.ws.next;
+  std::vector<char>& is_free = ctx.ws.is_free;
+  std::vector<Index>& free_sorted = ctx.ws.free_sorted;
+  std::vector<Index>& fixed_idx = ctx.ws.fixed_idx;
+  next.resize(static_cast<size_t>(n));
+  is_free.resize(static_cast<size_t>(n));
+  free_sorted.reserve(static_cast<size_t>(n));
+  fixed_idx.reserve(static_cast<size_t>(n));
+  Vector& z_fixed = ctx.ws.z_fixed;
   Matrix Ve;  // L⁻¹Eᵀ, computed on first use
   const double pivot_tol = settings.box_pass_pivot_tol;
   auto singular = [pivot_tol](const Eigen::LLT<Matrix>& llt) {
@@ -34,7 +43,7 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     active = next;
     free_sorted.clear();
     fixed_idx.clear();
-    Vector z_fixed = Vector::Zero(n);
+    z_fixed.setZero(n);
     for (Index i = 0; i < n; ++i) {
       is_free[i] = active[i] == 0;
       if (active[i] == 0) {
@@ -86,8 +95,10 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     if (!ctx.chol.move_to(is_free, free_sorted)) return QpFailure::ReducedNotPositiveDefinite;
     const std::vector<Index>& F = ctx.chol.free();
     if (nf > 0) {
-      const Vector hz_fixed = H * z_fixed;  // H_·A z_A
-      Vector zf(nf);
+      Vector& hz_fixed = ctx.ws.hz_fixed;
+      hz_fixed.noalias() = H * z_fixed;  // H_·A z_A
+      if (ctx.ws.z_free.size() != n) ctx.ws.z_free.resize(n);
+      auto zf = ctx.ws.z_free.head(nf);
       for (Index a = 0; a < nf; ++a) zf[a] = -g[F[a]] - hz_fixed[F[a]];
       ctx.chol.solve_in_place(zf);
       if (nw > 0) {
@@ -107,7 +118,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       for (Index a = 0; a < nf; ++a) z[F[a]] = zf[a];
     }
     if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
-    mu.noalias() = -(H * z + g);
+    mu.noalias() = H * z;
+    mu = -(mu + g);
     if (nw > 0) mu.noalias() -= E.transpose() * y;
     for (Index i : F) mu[i] = 0;
   }

@@ -12,12 +12,21 @@ namespace hygipo::qp_detail {
 /// mean(diag H) is floored here before dividing by it (H = 0 would otherwise give c = ∞).
 constexpr double kDiagonalMeanFloor = 1e-300;
 
+/// Storage of the PDAS iterations, kept between calls (capacity n).
+struct BoxPassWorkspace {
+  Vector mu, z_fixed, hz_fixed, z_free;
+  std::vector<int> next;
+  std::vector<char> is_free;
+  std::vector<Index> free_sorted, fixed_idx;
+};
+
 /// What the PDAS iterations need besides H and g.
 struct PdasContext {
   const Matrix& L_full;        ///< H = LLᵀ
   const Vector& z_unconstrained;  ///< −H⁻¹g
   SubsetCholesky& chol;        ///< factor of H_FF (null-space solves)
   UnitSolves& units;           ///< L⁻¹e_i (range-space solves)
+  BoxPassWorkspace& ws;
 };
 
 /// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box problem with

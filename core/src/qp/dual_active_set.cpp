@@ -38,11 +38,54 @@ DualActiveSetWorkspace::Gram& DualActiveSetWorkspace::gram(Index q) {
   return *entry;
 }
 
+namespace {
+
+/// Eigen's blocking of a matrix product with its packing buffers taken from `packed_lhs` and
+/// `packed_rhs` (grown as needed) instead of allocated per product; the block sizes are
+/// Eigen's own for these dimensions, so the product is computed exactly as Eigen computes it.
+class BorrowedGemmBlocking : public Eigen::internal::level3_blocking<double, double> {
+ public:
+  BorrowedGemmBlocking(Index rows, Index cols, Index depth, Vector& packed_lhs,
+                       Vector& packed_rhs) {
+    m_mc = rows;
+    m_nc = cols;
+    m_kc = depth;
+    Eigen::internal::computeProductBlockingSizes<double, double, 1>(m_kc, m_mc, m_nc, Index{1});
+    if (packed_lhs.size() < m_mc * m_kc) packed_lhs.resize(m_mc * m_kc);
+    if (packed_rhs.size() < m_kc * m_nc) packed_rhs.resize(m_kc * m_nc);
+    m_blockA = packed_lhs.data();
+    m_blockB = packed_rhs.data();
+  }
+};
+
+/// gram = UᵀU for the nf×q block U of a column-major matrix, bitwise as
+/// `gram.noalias() = U.transpose() * U` but with the packing buffers of the workspace: Eigen's
+/// product takes its coefficient-wise or matrix-vector paths (which allocate nothing) for small
+/// or single-column shapes, and otherwise its blocked kernel, which allocates its packing buffers
+/// on the heap once they exceed EIGEN_STACK_ALLOCATION_LIMIT.
+template <class Block>
+void gram_product(const Block& U, Matrix& gram, Vector& packed_lhs, Vector& packed_rhs) {
+  const Index nf = U.rows(), q = U.cols();
+  if (nf + 2 * q < EIGEN_GEMM_TO_COEFFBASED_THRESHOLD || nf == 0 || q <= 1) {
+    gram.noalias() = U.transpose() * U;
+    return;
+  }
+  gram.setZero();
+  BorrowedGemmBlocking blocking(q, q, nf, packed_lhs, packed_rhs);
+  // Uᵀ is row-major with U's outer stride; the result is column-major.
+  Eigen::internal::general_matrix_matrix_product<Index, double, Eigen::RowMajor, false, double,
+                                                 Eigen::ColMajor, false, Eigen::ColMajor, 1>::
+      run(q, q, nf, U.data(), U.outerStride(), U.data(), U.outerStride(), gram.data(), 1,
+          gram.outerStride(), 1.0, blocking, nullptr);
+}
+
 /// Grows a row-quantity vector (multipliers and their steps) to hold `size` entries,
 /// keeping its contents.
-static void reserve_rows(Vector& v, Index size) {
+void reserve_rows(Vector& v, Index size) {
   if (v.size() < size) v.conservativeResize(std::max<Index>(size, 2 * v.size()));
 }
+
+}  // namespace
 
 DualActiveSet::DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                              const std::vector<RowBlock>& blocks, const QpSettings& settings,
@@ -227,7 +270,7 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
     if (q > 0) {
       const auto U = U_.topLeftCorner(nf, q);
       DualActiveSetWorkspace::Gram& gram = ws_.gram(q);
-      gram.product.noalias() = U.transpose() * U;
+      gram_product(U, gram.product, ws_.gemm_packed_lhs, ws_.gemm_packed_rhs);
       Eigen::LDLT<Matrix>& S = gram.ldlt;
       S.compute(gram.product);
       reserve_rows(ws_.gram_rhs, q);

@@ -54,6 +54,7 @@ struct DualActiveSetWorkspace {
   Vector du, correction, gram_rhs, gram_solution;
   std::vector<Index> fixed_idx, release;
   std::vector<std::unique_ptr<Gram>> grams;
+  Vector gemm_packed_lhs, gemm_packed_rhs;  // packing buffers of the Gram product (aligned)
 };
 
 class DualActiveSet {

@@ -22,7 +22,7 @@ void RowCandidates::add(int b, Index row) {
   const auto k = static_cast<Index>(cand_.size());
   in_cand_[b][row] = 1;
   if (k + 1 > rows_.rows()) {
-    const Index capacity = std::max<Index>(2 * rows_.rows(), 16);
+    const Index capacity = std::max<Index>(2 * rows_.rows(), kInitialCandidateCapacity);
     rows_.conservativeResize(capacity, n_);
     values_.resize(capacity);
   }

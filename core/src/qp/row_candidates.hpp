@@ -13,6 +13,8 @@ namespace hygipo::qp_detail {
 /// Row norms are floored here before dividing by them (an all-zero row cannot be violated
 /// beyond the tolerance, but its ratio must stay finite).
 constexpr double kRowNormFloor = 1e-300;
+/// Rows of candidate storage allocated at the first candidate (doubled when full).
+constexpr Index kInitialCandidateCapacity = 16;
 
 /// A constraint sign·(a·z) ≤ sign·bound: a row of a block (block ≥ 0) or the bound of
 /// variable `index` (block = −1); sign +1 for the upper side, −1 for the lower side.
