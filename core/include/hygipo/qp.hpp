@@ -117,7 +117,9 @@ struct QpResult {
 /// Hessian and gradient, then solve() any number of times (each solve after the first starts
 /// from the previous solution's active sets). Workspace is kept across calls: once a setup()
 /// and solve() have run at a size n and row-block shape, further setup() + solve(…, out) calls
-/// at that size and shape reuse it (tests/test_qp_alloc.cpp counts the heap allocations).
+/// at that size and shape reuse it — the setup and the exact phase allocate no heap memory, the
+/// box pass still a few matrices whose shape changes per iteration (tests/test_qp_alloc.cpp
+/// counts them).
 ///
 /// Borrowing: setup() keeps references to H and g, not copies: they must stay alive and
 /// unchanged until the next setup() or the solver's destruction. The row matrices of `blocks`
