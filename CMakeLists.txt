@@ -26,7 +26,9 @@ endif()
 
 add_library(hygipo_core
   core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
-  core/src/lifted.cpp core/src/qp.cpp core/src/blas.cpp core/src/learner.cpp
+  core/src/lifted.cpp core/src/qp.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
+  core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
+  core/src/blas.cpp core/src/learner.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
   core/src/settings_fields.cpp
   core/src/experiment.cpp core/src/external_system.cpp)
@@ -79,10 +81,13 @@ if(HYGIPO_BUILD_TESTS)
   add_dependencies(hygipo_tests hygipo)
   include(GoogleTest)
   gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
-  # Heap-allocation counting (malloc and operator new interposed): its own executable.
+  # Heap-allocation counting (malloc and operator new interposed): their own executables.
   add_executable(hygipo_update_alloc_tests tests/test_update_alloc.cpp)
   target_link_libraries(hygipo_update_alloc_tests PRIVATE hygipo_quadcopter GTest::gtest_main)
   gtest_discover_tests(hygipo_update_alloc_tests DISCOVERY_TIMEOUT 60)
+  add_executable(hygipo_alloc_tests tests/test_qp_alloc.cpp)
+  target_link_libraries(hygipo_alloc_tests PRIVATE hygipo_core GTest::gtest_main)
+  gtest_discover_tests(hygipo_alloc_tests DISCOVERY_TIMEOUT 60)
   if(HYGIPO_BUILD_PYTHON)
     add_test(NAME python_tests
       COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)

@@ -81,7 +81,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
 
   // H is factored once; every radius tried below reuses the factor.
   t0 = Clock::now();
-  ws.qp.emplace(ws.qp_hessian, ws.quadratic.g);
+  ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
   rec.qp_solve_seconds += seconds_since(t0);
   rec.measured_cost = ws.quadratic.c0;
   // The check's own value at θ̂ = 0. It equals q(0) when the measured start is the task's; with
@@ -103,7 +103,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     t0 = Clock::now();
     ws.lb.setConstant(-a.radius);
     ws.ub.setConstant(a.radius);
-    ws.qp_result = ws.qp->solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp);
+    ws.qp.solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp, ws.qp_result);
     const QpResult& qr = ws.qp_result;
     rec.qp_solve_seconds += seconds_since(t0);
     a.qp_status = qr.status;

@@ -71,6 +71,10 @@ const SettingTable<QpSettings>& qp_fields() {
        +[](S& s) -> double& { return s.dual_tol; }, kUnitClosed},
       {"dependence_tol", "", "a new constraint is linearly dependent below this fraction",
        +[](S& s) -> double& { return s.dependence_tol; }, kUnitOpen},
+      {"box_pass_pivot_tol", "", "a box-pass KKT system is singular when its smallest Cholesky pivot is below this fraction of its largest",
+       +[](S& s) -> double& { return s.box_pass_pivot_tol; }, kUnitOpen},
+      {"factor_pivot_tol", "", "bordering H_FF fails when the new pivot² is below this fraction of H_ii",
+       +[](S& s) -> double& { return s.factor_pivot_tol; }, kUnitOpen},
   };
   return t;
 }

@@ -50,7 +50,8 @@ double QuadraticModel::value(const Vector& z, Vector& Hz) const {
   return c0 + 0.5 * z.dot(Hz) + g.dot(z);
 }
 
-UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size) {
+UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
+    : qp(p.policy->num_params()) {
   const int k = p.policy->num_params();
   quadratic.H.setZero(k, k);
   quadratic.g.setZero(k);

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <memory>
-#include <optional>
 #include <vector>
 
 #include "hygipo/learner.hpp"
@@ -56,7 +55,7 @@ struct UpdateWorkspace {
   Matrix output_metric;       ///< G, k × k
   std::vector<PolicyScratch> thread_scratch;  ///< one per OpenMP thread
   // QP and step.
-  std::optional<QpSolver> qp;
+  QpSolver qp;  ///< set up once per update with qp_hessian and quadratic.g (borrowed)
   QpResult qp_result;
   Matrix qp_hessian;  ///< H + damping: the QP's Hessian (quadratic.H stays the undamped model)
   Vector lb, ub, theta_trial, step, Hz;

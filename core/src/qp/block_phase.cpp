@@ -1,0 +1,157 @@
+#include "block_phase.hpp"
+
+#include <algorithm>
+
+
+namespace hygipo::qp_detail {
+
+void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
+                                   const Vector& ub, const std::vector<RowBlock>& blocks,
+                                   QpResult& res, ObjectiveWorkspace& ws) {
+  const Vector& z = res.z;
+  ws.hz.noalias() = H * z;
+  res.objective = 0.5 * z.dot(ws.hz) + g.dot(z);
+  res.max_box_violation = std::max(0.0, std::max((z - ub).maxCoeff(), (lb - z).maxCoeff()));
+  res.max_row_violation = 0;
+  for (const auto& blk : blocks) {
+    if (blk.lo.size() == 0) continue;
+    if (ws.row_values.size() < blk.lo.size()) ws.row_values.resize(blk.lo.size());
+    auto cz = ws.row_values.head(blk.lo.size());
+    cz.noalias() = (*blk.rows) * z;
+    res.max_row_violation = std::max(
+        res.max_row_violation, std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
+  }
+}
+
+void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub) {
+  const Index n = res.z.size();
+  warm.z = res.z;
+  warm.active.assign(n, 0);
+  for (Index i = 0; i < n; ++i) warm.active[i] = res.z[i] >= ub[i] ? 1 : res.z[i] <= lb[i] ? -1 : 0;
+  warm.rows.clear();
+  for (size_t b = 0; b < res.row_duals.size(); ++b)
+    for (Index r = 0; r < res.row_duals[b].size(); ++r)
+      if (res.row_duals[b][r] != 0)
+        warm.rows.push_back({static_cast<int>(b), r, res.row_duals[b][r] > 0 ? 1 : -1});
+  warm.valid = true;
+}
+
+QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
+                      const Vector& ub, const std::vector<RowBlock>& blocks,
+                      const QpSettings& settings, SubsetCholesky& chol,
+                      BlockPhaseWorkspace& ws, BlockState& last, QpResult& res) {
+  const Matrix& H = *in.H;
+  const Vector& g = *in.g;
+  const Vector& z_unconstrained = *in.z_unconstrained;
+  const Index n = H.rows();
+  Vector& z = ws.z;
+  z = z_unconstrained.cwiseMax(lb).cwiseMin(ub);
+  std::vector<Constraint>& W = ws.W;
+  W.clear();
+  // The working set's rows live in ws.E_rows / e_rows / y_rows; m of them are in use.
+  Index m_rows = 0;
+  auto ensure_rows = [&](Index rows) {
+    if (ws.E_rows.rows() < rows || ws.E_rows.cols() != n) {
+      const Index cap = std::max<Index>(rows, 2 * ws.E_rows.rows());
+      ws.E_rows.conservativeResize(cap, n);
+      ws.e_rows.conservativeResize(cap);
+      ws.y_rows.conservativeResize(cap);
+    }
+  };
+  auto E = [&] { return ws.E_rows.topRows(m_rows); };
+  auto e = [&] { return ws.e_rows.head(m_rows); };
+  auto y = [&] { return ws.y_rows.head(m_rows); };
+  std::vector<int>& active = ws.active;
+  active.resize(static_cast<size_t>(n));
+  for (Index i = 0; i < n; ++i)
+    active[i] = z_unconstrained[i] > ub[i] ? 1 : z_unconstrained[i] < lb[i] ? -1 : 0;
+  std::vector<std::vector<char>>& in_w = ws.in_w;
+  in_w.resize(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b) in_w[b].assign(blocks[b].lo.size(), 0);
+  if (warm) {
+    z = warm->z.cwiseMax(lb).cwiseMin(ub);
+    active = warm->active;
+    // E and e are sized once and filled row by row (every row is written).
+    ensure_rows(static_cast<Index>(warm->rows.size()));
+    m_rows = static_cast<Index>(warm->rows.size());
+    for (const Constraint& c : warm->rows) {
+      const RowBlock& blk = blocks[c.block];
+      const auto k = static_cast<Index>(W.size());
+      ws.E_rows.row(k) = c.sign * blk.rows->row(c.index);
+      ws.e_rows[k] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+      W.push_back(c);
+      in_w[c.block][c.index] = 1;
+    }
+    y().setZero();
+  }
+  RowCandidates& cand = ws.candidates;
+  cand.begin(blocks, n);
+  ws.units.begin(*in.L);
+  PdasContext ctx{*in.L, z_unconstrained, chol, ws.units, ws.box_pass};
+  const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
+  for (int round = 0; round < settings.max_block_rounds; ++round) {
+    const QpFailure failure = pdas(H, g, lb, ub, E(), e(), z, y(), active, settings, ctx, res.iterations);
+    if (failure != QpFailure::None) return failure;
+    Index worst = -1;
+    for (Index j = 0; j < m_rows; ++j)
+      if (ws.y_rows[j] < -dual_tol && (worst < 0 || ws.y_rows[j] < ws.y_rows[worst])) worst = j;
+    if (worst >= 0) {
+      in_w[W[worst].block][W[worst].index] = 0;
+      W.erase(W.begin() + worst);
+      for (Index j = worst; j + 1 < m_rows; ++j) {
+        ws.E_rows.row(j) = ws.E_rows.row(j + 1);
+        ws.e_rows[j] = ws.e_rows[j + 1];
+        ws.y_rows[j] = ws.y_rows[j + 1];
+      }
+      --m_rows;
+      continue;
+    }
+    // Copied member by member so that last keeps its storage.
+    last.z = z;
+    last.active = active;
+    last.rows = W;
+    last.y = y();
+    last.valid = true;
+    // The most violated candidate joins W; when none is violated, a full check.
+    const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
+    Constraint join{};
+    double best = 0;
+    bool found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+    if (!found) {
+      ++res.row_checks;
+      cand.full_check(z, settings.row_violation_tol, excluded);
+      found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+    }
+    if (found) {
+      const RowBlock& blk = blocks[join.block];
+      const Index k = m_rows;
+      ensure_rows(k + 1);
+      m_rows = k + 1;
+      ws.E_rows.row(k) = join.sign * blk.rows->row(join.index);
+      ws.e_rows[k] = join.sign > 0 ? blk.hi[join.index] : -blk.lo[join.index];
+      ws.y_rows[k] = 0;
+      W.push_back(join);
+      in_w[join.block][join.index] = 1;
+      continue;
+    }
+    res.status = QpStatus::Solved;
+    res.z = z;
+    Vector& grad = ws.gradient;
+    grad.noalias() = H * z;
+    grad += g;
+    if (m_rows > 0) grad.noalias() += E().transpose() * y();
+    for (Index i = 0; i < n; ++i)
+      if (active[i] != 0) {
+        res.box_duals[i] = -grad[i];
+        ++res.active_bounds;
+      }
+    for (size_t j = 0; j < W.size(); ++j)
+      res.row_duals[W[j].block][W[j].index] = W[j].sign * ws.y_rows[static_cast<Index>(j)];
+    res.active_rows = static_cast<int>(W.size());
+    fill_objective_and_violations(H, g, lb, ub, blocks, res, ws.objective);
+    return QpFailure::None;
+  }
+  return QpFailure::BlockRoundLimit;
+}
+
+}  // namespace hygipo::qp_detail
