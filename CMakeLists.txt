@@ -11,6 +11,7 @@ option(HYGIPO_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
 option(HYGIPO_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(HYGIPO_BUILD_BENCH "Build the Google Benchmark programs" ON)
 set(HYGIPO_PYTHON "python3" CACHE STRING "Python interpreter with matplotlib, used for plots")
+option(HYGIPO_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer (CI)" OFF)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
@@ -22,6 +23,14 @@ find_library(OPENBLAS_LIBRARY NAMES openblas REQUIRED)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(HYGIPO_NATIVE)
   add_compile_options(-march=native)
+endif()
+if(HYGIPO_SANITIZE)
+  # UBSan aborts on the first report (no recovery), so a sanitized test fails instead of
+  # printing a warning nobody reads.
+  set(HYGIPO_SANITIZER_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all
+      -fno-omit-frame-pointer)
+  add_compile_options(${HYGIPO_SANITIZER_FLAGS})
+  add_link_options(${HYGIPO_SANITIZER_FLAGS})
 endif()
 
 add_library(hygipo_core
@@ -68,7 +77,8 @@ if(HYGIPO_BUILD_TESTS)
   add_executable(hygipo_tests
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
-    tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp)
+    tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp
+    tests/test_input_json.cpp tests/test_input_policy.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_quadcopter proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"
@@ -76,6 +86,20 @@ if(HYGIPO_BUILD_TESTS)
   add_dependencies(hygipo_tests hygipo)
   include(GoogleTest)
   gtest_discover_tests(hygipo_tests DISCOVERY_TIMEOUT 60)
+
+  # Seeded random mutation of policy files, configs and checkpoints through their readers
+  # (tests/fuzz/fuzz_readers.cpp): each must accept the input or throw InputError.
+  add_executable(hygipo_fuzz_readers tests/fuzz/fuzz_readers.cpp)
+  target_link_libraries(hygipo_fuzz_readers PRIVATE hygipo_app)
+  target_compile_definitions(hygipo_fuzz_readers PRIVATE
+    HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+  set(HYGIPO_FUZZ_SECONDS 5 CACHE STRING "Wall-time budget of each fuzz test")
+  foreach(reader json policy config checkpoint)
+    add_test(NAME fuzz_${reader}
+      COMMAND hygipo_fuzz_readers --reader ${reader} --seconds ${HYGIPO_FUZZ_SECONDS}
+              --seed 1 --crash-dir ${CMAKE_CURRENT_BINARY_DIR}/fuzz_failures)
+    set_tests_properties(fuzz_${reader} PROPERTIES TIMEOUT 300)
+  endforeach()
   if(HYGIPO_BUILD_PYTHON)
     add_test(NAME python_tests
       COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)

@@ -31,6 +31,13 @@ std::string number(double v, bool single) {
 std::pair<std::string, std::string> policy_as_c(const PolicyFile& pf, const std::string& name,
                                                 const std::string& precision,
                                                 const std::string& source) {
+  // Checked before any θ entry is read: a PolicyFile need not come from read_policy_file.
+  std::vector<std::int64_t> layers(pf.layers.begin(), pf.layers.end());
+  const std::int64_t expected = mlp_parameter_count(layers, "policy file " + source);
+  if (static_cast<std::int64_t>(pf.theta.size()) != expected)
+    throw InputError("policy file " + source + ": \"theta\" has " +
+                     std::to_string(pf.theta.size()) + " numbers but layers need " +
+                     std::to_string(expected) + " (re-export the policy)");
   const bool single = precision == "float";
   const std::string T = single ? "float" : "double";
   const std::string tanh_fn = single ? "tanhf" : "tanh";
@@ -82,7 +89,6 @@ std::pair<std::string, std::string> policy_as_c(const PolicyFile& pf, const std:
     if (!last) c << "  x = " << dst << ";\n";
   }
   c << "}\n";
-  if (k != pf.theta.size()) throw InputError("policy file " + source + ": theta size does not match layers");
   return {h.str(), c.str()};
 }
 

@@ -1,9 +1,11 @@
 // `hygipo serve`: the built-in simulators as an external real system (protocol
 // "hygipo-rollout" v1, docs/protocol.md): one JSON request per stdin line, one reply per
 // stdout line. Training through it gives the same results as training in-process.
+#include <cstdint>
 #include <iostream>
 
 #include "commands.hpp"
+#include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
 namespace hygipo::app {
@@ -19,6 +21,33 @@ Vector vector_of(const nlohmann::json& j, const char* key, Index size) {
     v[i] = j[key][i].get<double>();
   }
   return v;
+}
+
+/// Longest horizon served: the config reader's limit on task.horizon.
+constexpr std::int64_t kMaxHorizon = 1000000;
+
+/// req[key] as a 64-bit integer in [low, high]; nlohmann's get<int>() would wrap 2^32 + 5 to 5.
+std::int64_t integer_of(const nlohmann::json& j, const char* key, std::int64_t low,
+                        std::int64_t high) {
+  const std::string range = "[" + std::to_string(low) + ", " + std::to_string(high) + "]";
+  if (!j.contains(key) || !j[key].is_number_integer())
+    throw InputError(std::string("\"") + key + "\" must be an integer in " + range);
+  const nlohmann::json& v = j[key];
+  const bool too_big =
+      v.is_number_unsigned() && v.get<std::uint64_t>() > static_cast<std::uint64_t>(high);
+  if (too_big || v.get<std::int64_t>() < low || v.get<std::int64_t>() > high)
+    throw InputError(std::string("\"") + key + "\" is " + v.dump() + ", outside " + range);
+  return v.get<std::int64_t>();
+}
+
+/// The request's seed: any 64-bit unsigned integer (default 0); a negative one is refused
+/// rather than reinterpreted as a huge unsigned.
+std::uint64_t seed_of(const nlohmann::json& j) {
+  if (!j.contains("seed")) return 0;
+  const nlohmann::json& v = j["seed"];
+  if (!v.is_number_integer() || (!v.is_number_unsigned() && v.get<std::int64_t>() < 0))
+    throw InputError("\"seed\" must be an integer in [0, 2^64 - 1]");
+  return v.get<std::uint64_t>();
 }
 
 /// Columns of m as arrays; non-finite entries (a diverged rollout) as null.
@@ -46,25 +75,28 @@ int run_serve(const ServeOptions& o) {
   while (std::getline(std::cin, line)) {
     nlohmann::json rep = {{"protocol", "hygipo-rollout"}, {"version", 1}};
     try {
-      const nlohmann::json req = nlohmann::json::parse(line, nullptr, false);
-      if (req.is_discarded() || !req.is_object()) throw InputError("request is not a JSON object");
+      const nlohmann::json req = parse_json_text(line, "request");
+      if (!req.is_object()) throw InputError("request is not a JSON object");
       if (req.contains("id")) rep["id"] = req["id"];
-      if (req.value("protocol", "") != "hygipo-rollout" || req.value("version", 0) != 1)
+      // Compared as JSON values: value<int>("version") would wrap 2^32 + 1 to 1.
+      if (!req.contains("protocol") || req["protocol"] != "hygipo-rollout" ||
+          !req.contains("version") || req["version"] != 1)
         throw InputError("request is not protocol hygipo-rollout version 1");
       const PolicyFile pf = policy_from_json(req.at("policy"), "request policy");
       if (pf.layers != bench.policy->layers())
         throw InputError("request policy: layers do not match the served config's network");
-      if (!req.contains("horizon") || !req["horizon"].is_number_integer() || req["horizon"] < 1)
-        throw InputError("\"horizon\" must be a positive integer");
+      const auto horizon = static_cast<int>(integer_of(req, "horizon", 1, kMaxHorizon));
       const Trajectory tr = bench.real->rollout_seeded(
           *bench.policy, pf.theta, vector_of(req, "start_state", n), vector_of(req, "reference", n),
-          req["horizon"].get<int>(), req.value("seed", std::uint64_t{0}));
+          horizon, seed_of(req));
       rep["states"] = columns(tr.states);
       rep["inputs"] = columns(tr.inputs);
     } catch (const std::exception& e) {
       rep["error"] = e.what();
     }
-    std::cout << rep.dump() << '\n' << std::flush;
+    // Replacing invalid UTF-8 (echoed from a hostile request) keeps dump() from throwing.
+    std::cout << rep.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << '\n'
+              << std::flush;
   }
   return 0;
 }

@@ -16,6 +16,30 @@ from typing import Callable, Optional, TextIO
 import numpy as np
 
 PROTOCOL, VERSION = "hygipo-rollout", 1
+# hygipo's default controller.command_limit (quadcopter/include/hygipo/quadcopter/dynamics.hpp),
+# used when the learner's config does not set it.
+DEFAULT_COMMAND_LIMIT = 2.0
+MAX_HORIZON = 1_000_000  # hygipo's limit on task.horizon
+
+
+def _reject_duplicates(pairs):
+    """json object_pairs_hook: a key given twice is an error, not "last one wins"."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"key {key!r} appears twice in the same object")
+        out[key] = value
+    return out
+
+
+def learner_command_limit(config_path: str) -> float:
+    """controller.command_limit of the learner's hygipo config (where its model f_A clamps)."""
+    with open(config_path, encoding="utf-8") as f:
+        doc = json.load(f, object_pairs_hook=_reject_duplicates)
+    limit = doc.get("controller", {}).get("command_limit", DEFAULT_COMMAND_LIMIT)
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 0:
+        raise ValueError(f"{config_path}: controller.command_limit must be a positive number")
+    return float(limit)
 
 
 class FlightAbort(Exception):
@@ -41,7 +65,10 @@ class FlightInterface:
 class BridgeConfig:
     rate_hz: float = 50.0                 # command rate (the paper's 50 Hz)
     mode: str = "full_state"              # "full_state" (Mellinger) or "velocity" (PID)
-    max_command: float = 1.0              # m/s per axis sent to the drone
+    # m/s per axis sent to the drone; None: the learner's controller.command_limit. Any other
+    # value must equal it (Bridge refuses to start otherwise), so that the learner's model
+    # clamps exactly where the bridge does.
+    max_command: Optional[float] = None
     geofence_low: tuple = (-0.5, -0.5, 0.15)
     geofence_high: tuple = (1.5, 1.5, 1.8)
     watchdog_s: float = 0.1               # a state older than this aborts the rollout
@@ -50,7 +77,8 @@ class BridgeConfig:
     def validate(self) -> None:
         if self.mode not in ("full_state", "velocity"):
             raise ValueError("mode must be 'full_state' or 'velocity'")
-        if not (self.rate_hz > 0 and self.max_command > 0 and self.watchdog_s > 0):
+        if not (self.rate_hz > 0 and (self.max_command is None or self.max_command > 0)
+                and self.watchdog_s > 0):
             raise ValueError("rate_hz, max_command and watchdog_s must be > 0")
         if any(lo >= hi for lo, hi in zip(self.geofence_low, self.geofence_high)):
             raise ValueError("geofence_low must be below geofence_high on every axis")
@@ -86,12 +114,27 @@ def _state_vector(p, R, v, w) -> np.ndarray:
 
 
 class Bridge:
-    """Flies protocol requests on a FlightInterface (one rollout per request)."""
+    """Flies protocol requests on a FlightInterface (one rollout per request).
 
-    def __init__(self, flight: FlightInterface, config: BridgeConfig,
+    ``learner_command_limit`` is the learner's controller.command_limit: its model f_A clamps
+    every command there, so the bridge clips at the same value (``max_command`` unset) or
+    refuses to start (``max_command`` set to anything else). Each reply's ``inputs`` are the
+    commands actually sent, after the clip."""
+
+    def __init__(self, flight: FlightInterface, config: BridgeConfig, learner_command_limit: float,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep):
         config.validate()
+        if not learner_command_limit > 0:
+            raise ValueError("the learner's controller.command_limit must be > 0")
+        if config.max_command is None:
+            config = dataclasses.replace(config, max_command=float(learner_command_limit))
+        elif config.max_command != learner_command_limit:
+            raise ValueError(
+                f"bridge max_command {config.max_command} m/s differs from the learner's "
+                f"controller.command_limit {learner_command_limit} m/s: the learner's model would "
+                "clamp elsewhere than the drone; set both to the same value (or leave "
+                "max_command unset)")
         self.flight, self.cfg, self.clock, self.sleep = flight, config, clock, sleep
         self.airborne = False
 
@@ -134,8 +177,8 @@ class Bridge:
                 if t == horizon:
                     break
                 u = policy(x, ref)
-                inputs.append(u)
                 cmd = np.clip(u, -self.cfg.max_command, self.cfg.max_command)
+                inputs.append(cmd)  # what the drone was sent, not the unclipped policy output
                 if self.cfg.mode == "full_state":
                     # The firmware's Mellinger tracks full-state setpoints, not velocity alone:
                     # the position setpoint integrates the commanded velocity.
@@ -158,17 +201,23 @@ class Bridge:
     def handle(self, line: str) -> dict:
         rep = {"protocol": PROTOCOL, "version": VERSION}
         try:
-            req = json.loads(line)
+            req = json.loads(line, object_pairs_hook=_reject_duplicates)
+            if not isinstance(req, dict):
+                raise ValueError("request is not a JSON object")
             rep["id"] = req.get("id")
             if req.get("protocol") != PROTOCOL or req.get("version") != VERSION:
                 raise ValueError("request is not protocol hygipo-rollout version 1")
+            horizon = req["horizon"]
+            if isinstance(horizon, bool) or not isinstance(horizon, int) \
+                    or not 1 <= horizon <= MAX_HORIZON:
+                raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}]")
             states, inputs = self.fly(MlpPolicy(req["policy"]),
                                       np.asarray(req["start_state"], dtype=float),
                                       np.asarray(req["reference"], dtype=float),
-                                      int(req["horizon"]))
+                                      horizon)
             rep["states"] = states.tolist()
             rep["inputs"] = inputs.tolist()
-        except (FlightAbort, ValueError, KeyError, TypeError) as e:
+        except (FlightAbort, ValueError, KeyError, TypeError, OverflowError) as e:
             rep["error"] = f"{type(e).__name__}: {e}"
         return rep
 

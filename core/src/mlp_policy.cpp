@@ -1,6 +1,7 @@
 #include "hygipo/mlp_policy.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -13,15 +14,54 @@ struct MlpPolicy::Data final : PolicyData {
   Matrix cotangent, next_cotangent; // ∂u/∂z_l (m × width_l)
 };
 
+namespace {
+
+std::string shape_of(const std::vector<std::int64_t>& layers) {
+  std::string s;
+  for (size_t i = 0; i < layers.size(); ++i) s += (i ? "-" : "") + std::to_string(layers[i]);
+  return s;
+}
+
+std::vector<std::int64_t> widened(const std::vector<int>& layers) {
+  return {layers.begin(), layers.end()};
+}
+
+}  // namespace
+
+std::int64_t mlp_parameter_count(const std::vector<std::int64_t>& layers,
+                                 const std::string& source) {
+  if (layers.size() < 2)
+    throw InputError(source + ": layers need at least an input and an output size");
+  for (std::int64_t w : layers)
+    if (w <= 0 || w > kMaxPolicyParameters)
+      throw InputError(source + ": layer size " + std::to_string(w) + " in layers " +
+                       shape_of(layers) + " must be in [1, " +
+                       std::to_string(kMaxPolicyParameters) + "]");
+  // Each term is at most 2^31 · (2^31 + 1) < 2^63, and the sum stops growing past the limit,
+  // so no intermediate overflows; the message's total is computed in double, which cannot.
+  std::int64_t count = 0;
+  for (size_t l = 1; l < layers.size() && count <= kMaxPolicyParameters; ++l)
+    count += layers[l] * (layers[l - 1] + 1);
+  if (count > kMaxPolicyParameters) {
+    double total = 0;
+    for (size_t l = 1; l < layers.size(); ++l)
+      total += static_cast<double>(layers[l]) * (static_cast<double>(layers[l - 1]) + 1);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.3g", total);
+    throw InputError(source + ": layers " + shape_of(layers) + " need " + buf +
+                     " parameters, more than the " + std::to_string(kMaxPolicyParameters) +
+                     " supported (use smaller layers)");
+  }
+  return count;
+}
+
 MlpPolicy::MlpPolicy(std::vector<int> layers, int state_dim, int reference_dim,
                      std::vector<int> reference_inputs)
     : layers_(std::move(layers)),
       state_dim_(state_dim),
       reference_dim_(reference_dim),
       reference_inputs_(std::move(reference_inputs)) {
-  if (layers_.size() < 2) throw InputError("policy layers: need at least input and output sizes");
-  for (int w : layers_)
-    if (w <= 0) throw InputError("policy layers: every layer size must be positive");
+  num_params_ = static_cast<int>(mlp_parameter_count(widened(layers_), "policy"));
   if (layers_.front() != state_dim_ + static_cast<int>(reference_inputs_.size()))
     throw InputError("policy layers: input size " + std::to_string(layers_.front()) +
                      " must equal state dimension " + std::to_string(state_dim_) + " + " +
@@ -36,7 +76,6 @@ MlpPolicy::MlpPolicy(std::vector<int> layers, int state_dim, int reference_dim,
     bias_offset_.push_back(offset);
     offset += layers_[l];
   }
-  num_params_ = static_cast<int>(offset);
 }
 
 std::unique_ptr<PolicyData> MlpPolicy::make_data() const {
@@ -120,6 +159,7 @@ PolicyFile read_policy_file(const std::string& path) {
 }
 
 PolicyFile policy_from_json(const nlohmann::json& j, const std::string& source) {
+  using json = nlohmann::json;
   auto fail = [&](const std::string& what) {
     throw InputError(source + ": " + what +
                      " (expected {\"format\": \"hygipo-policy\", \"version\": 1, \"layers\": "
@@ -131,26 +171,34 @@ PolicyFile policy_from_json(const nlohmann::json& j, const std::string& source) 
   if (!j.contains("version") || !j["version"].is_number_integer() || j["version"] != 1)
     fail("\"version\" must be 1");
   if (j.contains("activation") && j["activation"] != "tanh") fail("\"activation\" must be \"tanh\"");
+  // Integers are read as 64-bit and range-checked here: get<int>() would wrap 4294967317 to 21.
+  auto small_integer = [&](const json& v, std::int64_t low, std::int64_t high,
+                           const std::string& what) {
+    const std::string range = "[" + std::to_string(low) + ", " + std::to_string(high) + "]";
+    if (!v.is_number_integer()) fail(what + " must hold integers in " + range);
+    const bool too_big =
+        v.is_number_unsigned() && v.get<std::uint64_t>() > static_cast<std::uint64_t>(high);
+    if (too_big || v.get<std::int64_t>() < low || v.get<std::int64_t>() > high)
+      fail(what + " holds " + v.dump() + ", outside " + range);
+    return v.get<std::int64_t>();
+  };
   PolicyFile pf;
   if (!j.contains("layers") || !j["layers"].is_array()) fail("\"layers\" must be an array");
-  for (const auto& v : j["layers"]) {
-    if (!v.is_number_integer() || v.get<int>() <= 0) fail("\"layers\" must hold positive integers");
-    pf.layers.push_back(v.get<int>());
-  }
-  if (pf.layers.size() < 2) fail("\"layers\" needs at least two sizes");
+  std::vector<std::int64_t> layers;
+  for (const auto& v : j["layers"])
+    layers.push_back(small_integer(v, 1, kMaxPolicyParameters, "\"layers\""));
+  if (layers.size() < 2) fail("\"layers\" needs at least two sizes");
+  const std::int64_t expected = mlp_parameter_count(layers, source);
+  pf.layers.assign(layers.begin(), layers.end());
   if (j.contains("reference_inputs")) {
     if (!j["reference_inputs"].is_array()) fail("\"reference_inputs\" must be an array");
-    for (const auto& v : j["reference_inputs"]) {
-      if (!v.is_number_integer()) fail("\"reference_inputs\" must hold integers");
-      pf.reference_inputs.push_back(v.get<int>());
-    }
+    for (const auto& v : j["reference_inputs"])
+      pf.reference_inputs.push_back(static_cast<int>(
+          small_integer(v, 0, std::numeric_limits<int>::max(), "\"reference_inputs\"")));
   }
   if (!j.contains("theta") || !j["theta"].is_array()) fail("\"theta\" must be an array of numbers");
   const auto& t = j["theta"];
-  Index expected = 0;
-  for (size_t l = 1; l < pf.layers.size(); ++l)
-    expected += static_cast<Index>(pf.layers[l]) * (pf.layers[l - 1] + 1);
-  if (static_cast<Index>(t.size()) != expected)
+  if (static_cast<std::int64_t>(t.size()) != expected)
     fail("\"theta\" has " + std::to_string(t.size()) + " numbers but layers need " +
          std::to_string(expected));
   pf.theta.resize(expected);

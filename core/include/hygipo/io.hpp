@@ -6,8 +6,18 @@
 
 namespace hygipo {
 
-/// Parses a JSON file; InputError names the file, the problem (missing, unreadable, syntax with
-/// byte position) and what to do.
+/// Deepest nesting of arrays/objects accepted in any JSON the tool reads. hygipo's own files
+/// nest at most a handful of levels; the limit keeps hostile input from exhausting the stack
+/// of recursive code that walks the document.
+inline constexpr int kMaxJsonDepth = 128;
+
+/// Parses JSON text. Any problem is an InputError naming `source` (e.g. "config x.json"),
+/// the position (line, column, byte) where the text stops being acceptable and the fix:
+/// syntax errors, numbers outside the range of a double (1e999), nesting deeper than
+/// kMaxJsonDepth, and a key that appears twice in the same object (named by its dotted path;
+/// JSON readers disagree on which copy wins, so neither is guessed).
+nlohmann::json parse_json_text(const std::string& text, const std::string& source);
+/// Reads and parses a JSON file (parse_json_text); InputError names `what` and the file.
 nlohmann::json read_json_file(const std::string& path, const std::string& what);
 /// Writes via a temporary file and rename, so a crash never leaves a half-written file.
 void write_text_file_atomic(const std::string& path, const std::string& content);

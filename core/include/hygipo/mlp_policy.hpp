@@ -3,6 +3,8 @@
 // initialization is nn.Linear's, every weight and bias ~ U(−1/√fan_in, 1/√fan_in).
 #pragma once
 
+#include <cstdint>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -10,6 +12,16 @@
 #include "hygipo/interfaces.hpp"
 
 namespace hygipo {
+
+/// Largest θ supported: parameters are counted and indexed with int.
+inline constexpr std::int64_t kMaxPolicyParameters = std::numeric_limits<int>::max();
+
+/// Σ_l layers[l]·(layers[l−1] + 1), the parameter count of an MLP with these layer sizes,
+/// computed without overflow. InputError naming `source` and the sizes when there are fewer
+/// than two layers, a size is not positive, or the count exceeds kMaxPolicyParameters (the
+/// message gives the count).
+std::int64_t mlp_parameter_count(const std::vector<std::int64_t>& layers,
+                                 const std::string& source);
 
 class MlpPolicy final : public Policy {
  public:
@@ -45,7 +57,9 @@ class MlpPolicy final : public Policy {
 };
 
 /// Policy files: {"format": "hygipo-policy", "version": 1, "layers": [...], "activation": "tanh",
-/// "theta": [...]} (+ optional "reference_inputs"). Errors are InputError naming file and fix.
+/// "theta": [...]} (+ optional "reference_inputs"). Errors are InputError naming file and fix;
+/// integers are range-checked before narrowing (no silent wrap), θ's size is checked against
+/// the layers (mlp_parameter_count) and every entry must be finite.
 struct PolicyFile {
   std::vector<int> layers;
   std::vector<int> reference_inputs;
