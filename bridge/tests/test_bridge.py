@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 import hygipo
-from hygipo_crazyflie import Bridge, BridgeConfig, FlightAbort, FlightInterface, MlpPolicy, serve
+from hygipo_crazyflie import (Bridge, BridgeConfig, FlightAbort, FlightInterface, MlpPolicy,
+                              learner_command_limit, serve)
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 
 class FakeCrazyflie(FlightInterface):
@@ -81,9 +84,10 @@ def request(theta, waypoint=(0.5, 0.6, 0.9), horizon=100, start=(0.0, 0.0, 0.5))
                        "horizon": horizon, "seed": 1})
 
 
-def make(mode="full_state", **kw):
+def make(mode="full_state", learner_limit=2.0, **kw):
     fake = FakeCrazyflie()
-    return fake, Bridge(fake, BridgeConfig(mode=mode, **kw), clock=fake.clock, sleep=fake.sleep)
+    return fake, Bridge(fake, BridgeConfig(mode=mode, **kw), learner_limit, clock=fake.clock,
+                        sleep=fake.sleep)
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +105,7 @@ def test_policy_matches_the_library(theta):
 
 @pytest.mark.parametrize("mode", ["full_state", "velocity"])
 def test_rollout_round_trip_and_command_limit(theta, mode):
-    fake, bridge = make(mode, max_command=0.3)
+    fake, bridge = make(mode, learner_limit=0.3)
     rep = bridge.handle(request(theta))
     assert "error" not in rep, rep
     assert rep["id"] == 7 and len(rep["states"]) == 101 and len(rep["inputs"]) == 100
@@ -160,3 +164,49 @@ def test_bad_config_is_rejected():
         BridgeConfig(mode="attitude").validate()
     with pytest.raises(FlightAbort):
         make()[1].fly(None, np.r_[[5.0, 0, 0.5], np.zeros(15)], np.zeros(18), 10)
+
+
+def test_reply_inputs_are_the_commands_sent(theta):
+    # Large weights saturate the command: the reply must carry what was sent (clipped), not the
+    # policy's unclipped output, or the learner's residual and ∂f/∂u are computed at the wrong u.
+    fake, bridge = make("velocity", learner_limit=0.3)
+    rep = bridge.handle(request(np.asarray(theta) * 20.0, horizon=30))
+    assert "error" not in rep, rep
+    sent = np.array([c[2] for c in fake.commands])
+    reported = np.array(rep["inputs"])
+    assert np.abs(sent).max() == pytest.approx(0.3)  # the clip was active
+    np.testing.assert_array_equal(reported, sent)
+
+
+def test_limit_must_match_the_learners_command_limit():
+    with pytest.raises(ValueError, match="command_limit 2.0"):
+        make(max_command=1.0, learner_limit=2.0)
+    _, bridge = make(learner_limit=1.5)  # unset: the learner's limit is used
+    assert bridge.cfg.max_command == 1.5
+    _, bridge = make(max_command=1.5, learner_limit=1.5)
+    assert bridge.cfg.max_command == 1.5
+
+
+def test_learner_command_limit_is_read_from_the_hygipo_config(tmp_path):
+    assert learner_command_limit(str(ROOT / "configs" / "paper_hardware.json")) == 2.0
+    cfg = tmp_path / "c.json"
+    cfg.write_text('{"controller": {"command_limit": 1.25}}')
+    assert learner_command_limit(str(cfg)) == 1.25
+    cfg.write_text('{"experiment": {"trials": 1}}')
+    assert learner_command_limit(str(cfg)) == 2.0  # hygipo's default
+    cfg.write_text('{"controller": {"command_limit": 1.0, "command_limit": 2.0}}')
+    with pytest.raises(ValueError, match="twice"):
+        learner_command_limit(str(cfg))
+    cfg.write_text('{"controller": {"command_limit": "fast"}}')
+    with pytest.raises(ValueError, match="command_limit"):
+        learner_command_limit(str(cfg))
+
+
+def test_hostile_requests_get_error_replies(theta):
+    fake, bridge = make()
+    for line in (request(theta, horizon=2**32 + 5), request(theta, horizon=0),
+                 request(theta).replace('"horizon": 100', '"horizon": 1e999'),
+                 request(theta)[:-1] + ', "horizon": 5}', "[1, 2]"):
+        rep = bridge.handle(line)
+        assert "error" in rep, line[-60:]
+    assert fake.commands == []  # nothing flew

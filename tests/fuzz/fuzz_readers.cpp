@@ -312,11 +312,14 @@ std::map<std::string, Target> targets() {
   };
 }
 
+std::uint64_t g_accepted = 0;  // inputs the reader accepted (the rest were InputErrors)
+
 /// "" if the reader accepted the input or threw InputError, else what went wrong.
 std::string run_one(const Target& target, const std::string& text) {
   g_current_input = text;
   try {
     target.read(text);
+    ++g_accepted;
   } catch (const InputError&) {
   } catch (const std::exception& e) {
     return std::string("exception (not InputError): ") + e.what();
@@ -371,6 +374,7 @@ int main(int argc, char** argv) {
     }
   }
 
+  g_accepted = 0;
   // One saved input per distinct failure message (the first 120 characters).
   std::map<std::string, std::uint64_t> failures;
   std::uint64_t done = 0;
@@ -378,9 +382,16 @@ int main(int argc, char** argv) {
   const auto elapsed = [&] {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   };
+  double slowest = 0;
+  std::uint64_t slowest_iteration = 0;
   for (; done < iterations && elapsed() < seconds; ++done) {
+    const double before = elapsed();
     const std::string text = mutant(seeds, trees, seed, done);
     const std::string problem = run_one(target, text);
+    if (elapsed() - before > slowest) {
+      slowest = elapsed() - before;
+      slowest_iteration = done;
+    }
     if (problem.empty()) continue;
     const std::string key = problem.substr(0, 120);
     if (failures.count(key)) continue;
@@ -390,7 +401,9 @@ int main(int argc, char** argv) {
     std::cerr << "FAIL iteration " << done << ": " << problem << " (input: " << saved.string()
               << ")\n";
   }
-  std::cout << "fuzz " << reader << ": " << done << " inputs in " << elapsed() << " s (seed "
-            << seed << "), " << failures.size() << " distinct failures\n";
+  std::cout << "fuzz " << reader << ": " << done << " inputs (" << g_accepted
+            << " accepted, the rest refused with InputError) in " << elapsed() << " s (seed "
+            << seed << "), slowest " << slowest << " s (iteration " << slowest_iteration << "), "
+            << failures.size() << " distinct failures\n";
   return failures.empty() ? 0 : 1;
 }
