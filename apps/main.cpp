@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdint>
 #include <iostream>
-#include <limits>
 
 #include "commands.hpp"
 #include "hygipo/types.hpp"
