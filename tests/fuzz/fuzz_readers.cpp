@@ -276,8 +276,13 @@ void read_policy(const std::string& text) {
                                                       : pf.reference_inputs;
   const int state_dim = pf.layers.front() - static_cast<int>(refs.size());
   if (state_dim <= 0) return;
+  // In use the reference dimension is the benchmark's (18); a file naming a far larger index
+  // is refused there by the MlpPolicy constructor, so only plausible ones are built here.
   int reference_dim = 1;
-  for (int i : refs) reference_dim = std::max(reference_dim, i + 1);
+  for (int i : refs) {
+    if (i >= 1000) return;
+    reference_dim = std::max(reference_dim, i + 1);
+  }
   const MlpPolicy policy(pf.layers, state_dim, reference_dim, refs);
   auto data = policy.make_data();
   Vector u(policy.output_dim());
