@@ -120,11 +120,11 @@ std::vector<std::string> checkpoint_seeds() {
   cfg.hidden_layers = {4};
   const quad::Benchmark bench = quad::make_benchmark(cfg);
   TrialState s = initial_trial_state(0, 5, *bench.policy, *bench.test_waypoints,
-                                     cfg.trial.test_references);
+                                     cfg.trial.test_references, cfg.learner.trust_region);
   std::vector<std::string> seeds{app::trial_state_to_json(s).dump()};
-  TrialRunner runner(bench.nominal, bench.learner_policy, bench.real, bench.task, bench.waypoints,
+  TrialRunner runner(bench.nominal, bench.policy, bench.real, bench.task, bench.waypoints,
                      cfg.learner, cfg.trial);
-  runner.run(s, [](const TrialState&) {});
+  runner.run(s, [](const TrialState&, const std::vector<Trajectory>&) {});
   seeds.push_back(app::trial_state_to_json(s).dump());
   return seeds;
 }
