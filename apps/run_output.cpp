@@ -313,7 +313,8 @@ json trial_state_to_json(const TrialState& s) {
 }
 
 TrialState trial_state_from_json(const json& j, const std::string& source) {
-  if (!j.is_object() || j.value("format", "") != "hygipo-checkpoint")
+  const auto format = j.is_object() ? j.find("format") : j.end();
+  if (!j.is_object() || format == j.end() || !format->is_string() || *format != "hygipo-checkpoint")
     bad(source, "the file", "is not a hygipo checkpoint");
   const auto version = j.find("version");
   if (version == j.end() || !version->is_number_integer() || *version != kCheckpointVersion)

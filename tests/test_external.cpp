@@ -74,7 +74,24 @@ TEST_P(FaultyProcess, CostsOnlyTheAffectedRolloutsAndTheRunCompletes) {
   std::getline(lines, row0);
   std::getline(lines, row1);
   EXPECT_NE(header.find("batch_failed"), std::string::npos);
-  EXPECT_NE(row1.find("not delivered"), std::string::npos) << row1;  // update 1: request 6
+  // Update 1 (request 6) lost one rollout: counted in batch_failed, its reason recorded.
+  auto cells = [](const std::string& line) {
+    std::vector<std::string> out;
+    std::stringstream ls(line);
+    std::string c;
+    while (std::getline(ls, c, ',')) out.push_back(c);
+    if (!line.empty() && line.back() == ',') out.push_back("");
+    return out;
+  };
+  const std::vector<std::string> names = cells(header), values = cells(row1);
+  ASSERT_EQ(names.size(), values.size()) << row1;
+  auto value = [&](const std::string& name) {
+    for (size_t i = 0; i < names.size(); ++i)
+      if (names[i] == name) return values[i];
+    return std::string("(no column ") + name + ")";
+  };
+  EXPECT_EQ(value("batch_failed"), "1") << row1;
+  EXPECT_FALSE(value("delivery_failure").empty()) << row1;
   EXPECT_TRUE(fs::exists(dir / "f/trial_0/final_policy.json"));
   EXPECT_TRUE(fs::exists(dir / "f/summary.json"));
 }

@@ -230,8 +230,10 @@ TEST(Qp, SettingsValidationNamesTheRule) {
   try {
     s.validate();
     FAIL();
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("qp.dependence_tol"), std::string::npos);
+  } catch (const SettingError& e) {
+    // The key is relative to QpSettings; a config reader prefixes its section ("qp.").
+    EXPECT_EQ(e.key(), "dependence_tol");
+    EXPECT_NE(e.rule().find("(0, 1)"), std::string::npos) << e.rule();
   }
 }
 

@@ -13,6 +13,8 @@ inline nlohmann::json number_json(double x) {
 }
 inline std::string number_text(double x) {
   if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
+  if (x == std::floor(x) && std::abs(x) < 1e15 && std::abs(x) >= 1e5)
+    return std::to_string(static_cast<long long>(x));  // 1073741824, not 1.07374e+09
   std::ostringstream o;
   o << x;
   return o.str();
