@@ -1,0 +1,69 @@
+"""The PPO harness's tuned settings: presets, VecNormalize statistics saved with every snapshot,
+frozen at evaluation and restored on resume, and refused resumes with other settings."""
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+from hygipo import ppo
+
+
+def test_presets_keep_the_spec_default_and_validate():
+    assert ppo.settings_for()["gamma"] == 0.99 and ppo.settings_for()["normalize"] == "none"
+    assert ppo.settings_for()["learning_rate"] == 1e-3 and ppo.settings_for()["gae_lambda"] == 0.95
+    t = ppo.settings_for("tuned")
+    assert t["preset"] == "tuned" and t["normalize"] == "obs+reward" and t["gamma"] > 0.99
+    assert ppo.settings_for("tuned", learning_rate=3e-4)["learning_rate"] == 3e-4
+    with pytest.raises(ValueError, match="normalize"):
+        ppo.settings_for(normalize="sometimes")
+    with pytest.raises(ValueError, match="preset"):
+        ppo.settings_for("best")
+    with pytest.raises(ValueError, match="gamma"):
+        ppo.settings_for(gamma=1.5)
+
+
+def test_normalized_run_saves_freezes_and_restores_statistics(tmp_path):
+    out = tmp_path / "ppo"
+    run_dir = out / "ideal_seed3"
+    prog = ppo.run("ideal", 3, str(out), [5], n_envs=2, preset="tuned", learning_rate=3e-4)
+    assert prog["settings"]["gamma"] == ppo.PRESETS["tuned"]["gamma"]
+    assert prog["settings"]["learning_rate"] == 3e-4
+    stats5 = run_dir / "vecnormalize_5.pkl"
+    assert stats5.exists()
+    model, norm = ppo.load_snapshot(str(run_dir), 5)
+    assert norm is not None and not norm.training
+    count, mean = norm.obs_rms.count, norm.obs_rms.mean.copy()
+    assert count > 2048  # the 2048 training steps (plus resets) updated the statistics
+    wps = np.array([[0.5, 0.5, 0.6], [0.2, 0.9, 0.3]])
+    first = ppo.evaluate(model, wps, norm)
+    again = ppo.evaluate(model, wps, norm)
+    assert first["terminal_distance_per_waypoint"] == again["terminal_distance_per_waypoint"]
+    assert norm.obs_rms.count == count and np.array_equal(norm.obs_rms.mean, mean)  # frozen
+    raw = ppo.evaluate(model, wps, None)  # the statistics matter to the policy
+    assert raw["terminal_distance_per_waypoint"] != first["terminal_distance_per_waypoint"]
+    # the recorded evaluation is that of the saved (frozen) snapshot
+    saved_eval = ppo.evaluate(model, ppo.Simulator().test_waypoints(3, 50), norm)
+    assert prog["snapshots"][0]["terminal_distance"]["mean"] == pytest.approx(
+        saved_eval["terminal_distance"]["mean"], abs=1e-12)
+
+    prog = ppo.run("ideal", 3, str(out), [5, 10], n_envs=2, preset="tuned", learning_rate=3e-4)
+    assert [s["timesteps"] for s in prog["snapshots"]] == [2048, 4096]
+    with open(run_dir / "vecnormalize_10.pkl", "rb") as f:
+        resumed = pickle.load(f)
+    # restored on resume: the statistics continue from the snapshot's (count adds up)
+    assert resumed.obs_rms.count == pytest.approx(count + 2048, abs=2)
+    saved = json.loads((run_dir / "progress.json").read_text())
+    assert saved["settings"]["normalize"] == "obs+reward"
+
+
+def test_resume_with_other_settings_is_refused_with_the_difference(tmp_path):
+    out = tmp_path / "ppo"
+    ppo.run("robust", 4, str(out), [5], n_envs=2, preset="tuned")
+    with pytest.raises(ValueError, match=r"other settings.*gamma: saved 0\.999, requested 0\.99"):
+        ppo.run("robust", 4, str(out), [5, 10], n_envs=2)  # the faithful preset
+    with pytest.raises(ValueError, match="normalize"):
+        ppo.run("robust", 4, str(out), [5, 10], n_envs=2, preset="tuned", normalize="obs")
+    assert ppo.main(["--variant", "robust", "--seed", "4", "--out", str(out), "--budgets", "5,10",
+                     "--n-envs", "2", "--gamma", "0.98", "--preset", "tuned"]) == 2
+    assert not (out / "robust_seed4" / "model_10.zip").exists()
