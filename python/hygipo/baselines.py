@@ -6,7 +6,8 @@
 - **classical**: the clipped proportional velocity law v = clip(k (p_ref − p), ±v_max) (v_max =
   the command limit, 2 m/s) through the same onboard velocity controller. k is chosen on f_A
   (nominal mass and inertia) as the gain of the grid with the lowest mean cost J over
-  ``--tune-waypoints`` waypoints of the tuning stream (``Simulator.test_waypoints(tune_seed)``,
+  ``--tune-waypoints`` waypoints (``--criterion terminal_distance``: the lowest mean terminal
+  distance) of the tuning stream (``Simulator.test_waypoints(tune_seed)``,
   tune_seed 1000 by default: no trial uses it), then flown on f_R to trial s's 50 test
   waypoints, s = seed … seed + trials − 1. No f_R rollout informs k: 0 real samples.
 - **nominal-only**: the HyGIPO policy optimized on f_A alone, i.e. ``hygipo train`` with the real
@@ -67,7 +68,9 @@ def _across(per_trial: list[float]) -> dict:
 
 def classical(out: str, trials: int = 5, seed: int = 0, gains=DEFAULT_GAINS,
               tune_seed: int = 1000, tune_waypoints: int = 50,
-              config: str = DEFAULT_CONFIG) -> dict:
+              config: str = DEFAULT_CONFIG, criterion: str = "cost") -> dict:
+    if criterion not in ("cost", "terminal_distance"):
+        raise ValueError("criterion must be cost or terminal_distance")
     t0 = time.time()
     probe = Simulator(1.0, 1.0, config)
     tune_wps = probe.test_waypoints(tune_seed, tune_waypoints)
@@ -78,7 +81,7 @@ def classical(out: str, trials: int = 5, seed: int = 0, gains=DEFAULT_GAINS,
         r = p_law_rollouts(k, tune_wps, *NOMINAL_SCALES, config)
         tuning.append({"k": float(k), "cost": float(r["cost"].mean()),
                        "terminal_distance": float(r["terminal_distance"].mean())})
-    best = min(tuning, key=lambda t: t["cost"])
+    best = min(tuning, key=lambda t: t[criterion])
     per_trial = []
     for t in range(trials):
         s = seed + t
@@ -87,7 +90,7 @@ def classical(out: str, trials: int = 5, seed: int = 0, gains=DEFAULT_GAINS,
                           "terminal_distance_std": float(r["terminal_distance"].std()),
                           "cost": float(r["cost"].mean())})
     result = {"method": "classical", "law": "v = clip(k (p_ref - p), +-v_max)",
-              "k": best["k"], "tuned_on": "f_A (mass x1, inertia x1)",
+              "k": best["k"], "tuned_on": "f_A (mass x1, inertia x1)", "criterion": criterion,
               "tuning_waypoints": {"stream_seed": tune_seed, "count": tune_waypoints},
               "tuning": tuning, "real_samples": 0, "per_trial": per_trial,
               "terminal_distance": _across([p["terminal_distance"] for p in per_trial]),
@@ -128,7 +131,7 @@ def nominal_only(out: str, updates: int = 100, trials: int = 5, seed: int = 0,
                      for e in summary["evaluations"]]
     result = {"method": "nominal-only", "trained_on": "f_A (real system = nominal model)",
               "overrides": overrides, "updates": updates,
-              "nominal_rollouts_per_trial": summary.get("final_samples"),
+              "nominal_rollouts_per_trial": list(summary["final_samples"]),
               "real_samples": 0, "per_trial": per_trial,
               "terminal_distance": _across([p["terminal_distance"] for p in per_trial]),
               "cost": _across([p["cost"] for p in per_trial]),
@@ -156,6 +159,9 @@ def main(argv=None) -> int:
     c.add_argument("--tune-seed", type=int, default=1000)
     c.add_argument("--tune-waypoints", type=int, default=50)
     c.add_argument("--config", default=DEFAULT_CONFIG)
+    c.add_argument("--criterion", default="cost", choices=["cost", "terminal_distance"],
+                   help="what k minimizes on f_A: the task cost J (default) or the mean "
+                        "terminal distance")
     n = sub.add_parser("nominal-only", help="HyGIPO on f_A alone, final policy flown on f_R")
     n.add_argument("--out", required=True)
     n.add_argument("--updates", type=int, default=100)
@@ -167,12 +173,13 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.cmd == "classical":
         gains = [float(g) for g in a.gains.split(",")]
-        r = classical(a.out, a.trials, a.seed, gains, a.tune_seed, a.tune_waypoints, a.config)
+        r = classical(a.out, a.trials, a.seed, gains, a.tune_seed, a.tune_waypoints, a.config,
+                      a.criterion)
         print(f"[classical] k = {r['k']} (on f_A); f_R terminal distance "
               f"{r['terminal_distance']['mean']:.3f} ± {r['terminal_distance']['std']:.3f} m")
     else:
         r = nominal_only(a.out, a.updates, a.trials, a.seed, a.config, a.threads, tuple(a.set))
-        print(f"[nominal-only] {r['nominal_rollouts_per_trial']} nominal rollouts per trial; f_R "
+        print(f"[nominal-only] {max(r['nominal_rollouts_per_trial'])} nominal rollouts per trial; f_R "
               f"terminal distance {r['terminal_distance']['mean']:.3f} ± "
               f"{r['terminal_distance']['std']:.3f} m")
     return 0

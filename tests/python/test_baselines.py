@@ -44,6 +44,10 @@ def test_classical_tunes_k_on_f_a_and_reports_f_r(tmp_path):
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["terminal_distance"]["mean"] == pytest.approx(
         np.mean([t["terminal_distance"] for t in r["per_trial"]]))
+    by_distance = baselines.classical(str(tmp_path / "td"), trials=1, gains=(0.3, 2.0, 3.0),
+                                      tune_waypoints=10, criterion="terminal_distance")
+    best = min(by_distance["tuning"], key=lambda t: t["terminal_distance"])
+    assert by_distance["k"] == best["k"] and by_distance["criterion"] == "terminal_distance"
     with pytest.raises(ValueError, match="tuning"):
         baselines.classical(str(tmp_path), trials=2, tune_seed=1)
 
@@ -53,7 +57,7 @@ def test_nominal_only_trains_on_f_a_and_flies_on_f_r(tmp_path):
                                extra_overrides=("experiment.test_waypoints=2",))
     cfg = json.loads((tmp_path / "train" / "config.json").read_text())
     assert cfg["real"]["mass_scale"] == 1 and cfg["real"]["inertia_scale"] == 1
-    assert r["nominal_rollouts_per_trial"] == 4 and r["real_samples"] == 0
+    assert r["nominal_rollouts_per_trial"] == [4] and r["real_samples"] == 0
     theta = hygipo.load_policy(str(tmp_path / "train" / "trial_0" / "final_policy.json"))
     real = hygipo.Simulator()  # f_R
     ev = real.evaluate(theta, real.test_waypoints(2, 50))
@@ -63,3 +67,20 @@ def test_nominal_only_trains_on_f_a_and_flies_on_f_r(tmp_path):
     assert np.mean(nominal["terminal_distance"]) != pytest.approx(np.mean(ev["terminal_distance"]))
     again = baselines.nominal_only(str(tmp_path), updates=1, trials=1, seed=2, threads=1)
     assert again["per_trial"] == r["per_trial"]  # finished training reused
+
+
+def test_report_ratios_use_the_strongest_baseline_at_each_budget():
+    from hygipo import report
+    hygipo_summary = {"final_terminal_distance": {"mean": 0.02, "std": 0.004}, "trials": 5}
+    classical = {"k": 3.0, "per_trial": [{"terminal_distance": 0.05}, {"terminal_distance": 0.07}]}
+    faithful = {"Robust PPO": {100: [(0, 2.0, 1), (1, 1.0, 1)], 10000: [(0, 0.8, 1)]},
+                "Ideal PPO": {}}
+    tuned = {"Robust PPO": {}, "Ideal PPO": {100: [(0, 0.5, 1)], 1000: [(0, 0.03, 1), (1, 0.05, 1)]}}
+    rows = report.rows(hygipo_summary, faithful, tuned, None, classical, None)
+    text = report.markdown(rows)
+    assert "| 0.060 ± 0.010 (2) |" in text  # classical, 0 real samples
+    assert "1.500 ± 0.500 (2)" in text and "not run yet" in text
+    r = report.ratios(rows)
+    assert "classical" in r[0] and "3.00× closer" in r[0]  # 100: classical 0.06 beats PPO 0.5
+    assert "Ideal PPO, tuned" in r[1] and "2.00× closer" in r[1]  # 1000: tuned 0.04 beats 0.06
+    assert "Ideal PPO, tuned" in r[2]  # 10000: the 1000-sample tuned run still the strongest
