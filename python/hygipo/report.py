@@ -114,6 +114,8 @@ def markdown(table_rows: list[dict]) -> str:
                              or r.get("zero_samples") else "not run yet")
             elif c[1] is None:
                 cells.append(f"{c[0]:.2f}")
+            elif r["kind"] == "paper":
+                cells.append(f"{c[0]:.2f} ± {c[1]:.2f}")
             else:
                 cells.append(f"{c[0]:.3f} ± {c[1]:.3f}" + (f" ({c[2]})" if c[2] else ""))
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")

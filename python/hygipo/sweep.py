@@ -1,7 +1,7 @@
 """Fan a grid of hygipo jobs out as Ray tasks (issue 12).
 
     python -m hygipo.sweep --grid grid.json --out runs/sweep [--address ray://host:10001]
-                           [--num-cpus N] [--only SUBSTRING] [--dry-run]
+                           [--num-cpus N] [--nice N] [--only SUBSTRING] [--dry-run]
 
 The grid file lists job groups; each group expands into jobs over its seeds (× variants for
 PPO) × the Cartesian product of its ``grid`` values:
@@ -127,8 +127,10 @@ def _status(job_dir: str) -> dict | None:
         return None
 
 
-def run_job(job: dict, out: str) -> dict:
-    """Runs one job in its directory (this is the Ray task's body). Never raises."""
+def run_job(job: dict, out: str, nice: int | None = None) -> dict:
+    """Runs one job in its directory (this is the Ray task's body). Never raises.
+
+    ``nice``: the job process's niceness (Ray runs its workers at a niceness of its own)."""
     job_dir = os.path.join(out, job["id"])
     os.makedirs(job_dir, exist_ok=True)
     run_dir = os.path.join(job_dir, "run")
@@ -147,8 +149,9 @@ def run_job(job: dict, out: str) -> dict:
         with open(os.path.join(job_dir, "log.txt"), "a") as log:
             log.write(f"$ {' '.join(cmd)}\n")
             log.flush()
+            pre = None if nice is None else (lambda: os.setpriority(os.PRIO_PROCESS, 0, nice))
             rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=os.getcwd(),
-                                env=env, stdin=subprocess.DEVNULL).returncode
+                                env=env, stdin=subprocess.DEVNULL, preexec_fn=pre).returncode
         error = None
     except OSError as e:  # e.g. the program does not exist
         rc, error = 127, str(e)
@@ -164,7 +167,7 @@ def run_job(job: dict, out: str) -> dict:
 
 
 def run_sweep(jobs: Iterable[dict], out: str, address: str | None = None,
-              num_cpus: int | None = None, echo=print) -> dict:
+              num_cpus: int | None = None, echo=print, nice: int | None = None) -> dict:
     """Runs the jobs as Ray tasks; returns {"done": [...], "skipped": [...], "failed": [...]}.
 
     Uses an already initialized Ray as it is; otherwise starts one (locally, or connects to
@@ -199,7 +202,7 @@ def run_sweep(jobs: Iterable[dict], out: str, address: str | None = None,
         task = ray.remote(run_job)
         pending = {}
         for job in todo:  # a job never asks for more than the cluster has (it would hang)
-            ref = task.options(num_cpus=min(job["num_cpus"], total_cpus)).remote(job, out)
+            ref = task.options(num_cpus=min(job["num_cpus"], total_cpus)).remote(job, out, nice)
             pending[ref] = job
         t0, finished = time.time(), 0
         while pending:
@@ -236,6 +239,8 @@ def main(argv=None) -> int:
     p.add_argument("--num-cpus", type=int, help="local Ray only: CPUs (parallel 1-CPU jobs)")
     p.add_argument("--only", action="append", default=[],
                    help="run only jobs whose id contains this (repeatable)")
+    p.add_argument("--nice", type=int,
+                   help="niceness of the job processes (default: that of Ray's workers)")
     p.add_argument("--dry-run", action="store_true", help="list the jobs and their commands")
     a = p.parse_args(argv)
     try:
@@ -253,7 +258,7 @@ def main(argv=None) -> int:
             state = st["status"] if st else "new"
             print(f"{j['id']} [{state}]: {' '.join(j['cmd'])}")
         return 0
-    res = run_sweep(jobs, a.out, a.address, a.num_cpus)
+    res = run_sweep(jobs, a.out, a.address, a.num_cpus, nice=a.nice)
     return 1 if res["failed"] else 0
 
 
