@@ -43,9 +43,9 @@ def test_normalized_run_saves_freezes_and_restores_statistics(tmp_path):
     raw = ppo.evaluate(model, wps, None)  # the statistics matter to the policy
     assert raw["terminal_distance_per_waypoint"] != first["terminal_distance_per_waypoint"]
     # the recorded evaluation is that of the saved (frozen) snapshot
-    saved_eval = ppo.evaluate(model, ppo.Simulator().test_waypoints(3, 50), norm)
-    assert prog["snapshots"][0]["terminal_distance"]["mean"] == pytest.approx(
-        saved_eval["terminal_distance"]["mean"], abs=1e-12)
+    saved_eval = ppo.evaluate(model, ppo.Simulator().test_waypoints(3, 50)[:3], norm)
+    assert prog["snapshots"][0]["terminal_distance_per_waypoint"][:3] == pytest.approx(
+        saved_eval["terminal_distance_per_waypoint"], abs=1e-12)
 
     prog = ppo.run("ideal", 3, str(out), [5, 10], n_envs=2, preset="tuned", learning_rate=3e-4)
     assert [s["timesteps"] for s in prog["snapshots"]] == [2048, 4096]
