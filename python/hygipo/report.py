@@ -92,7 +92,7 @@ def rows(hygipo: dict, faithful: dict, tuned: dict, perfect: dict | None,
             for b in BUDGETS:
                 runs = table[name].get(b, [])
                 cells[b] = (*_stats([r[1] for r in runs]), len(runs)) if runs else None
-            if any(cells.values()):
+            if any(any(t.values()) for t in table.values()):  # a row per variant once run
                 out.append({"method": f"{name}, {label} (hygipo)", "kind": "baseline",
                             "cells": cells})
         if label == "faithful":
