@@ -139,7 +139,9 @@ def load_snapshot(run_dir: str, budget: int):
 def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
         log_std_init: float = 0.0, preset: str = "faithful", gamma: float | None = None,
         gae_lambda: float | None = None, learning_rate: float | None = None,
-        normalize: str | None = None) -> dict:
+        normalize: str | None = None, test_waypoints: int = 50) -> dict:
+    """Trains and evaluates one PPO run (see the module doc); ``test_waypoints`` < 50 only for
+    quick tests (the first n of HyGIPO trial seed's 50)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -157,6 +159,8 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
                 "snapshots": []}
     if log_std_init != 0.0:  # an ablation; kept at top level as older runs record it
         progress["log_std_init"] = log_std_init
+    if test_waypoints != 50:
+        progress["test_waypoints"] = test_waypoints
     if os.path.exists(progress_path):
         with open(progress_path) as f:
             progress = json.load(f)
@@ -166,6 +170,9 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
         saved = _recorded_settings(progress)
         diff = [f"{k}: saved {saved.get(k)!r}, requested {settings[k]!r}" for k in SETTING_KEYS
                 if saved.get(k) != settings[k]]
+        if progress.get("test_waypoints", 50) != test_waypoints:
+            diff.append(f"test_waypoints: saved {progress.get('test_waypoints', 50)}, "
+                        f"requested {test_waypoints}")
         if diff:
             raise ValueError(f"{run_dir} holds a run with other settings ({'; '.join(diff)}); "
                              "rerun with the saved settings or choose another --out")
@@ -173,7 +180,7 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
     use_norm = norm_obs or norm_reward
     done = {s["samples"] for s in progress["snapshots"]}
     base_env = QuadWaypointVecEnv(n_envs, randomize=variant == "robust", seed=seed)
-    waypoints = Simulator().test_waypoints(seed, 50)
+    waypoints = Simulator().test_waypoints(seed, 50)[:test_waypoints]
     model, env, t_start = None, None, time.time()
     for budget in sorted(budgets):
         snap = os.path.join(run_dir, f"model_{budget}.zip")
@@ -203,12 +210,18 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
         model.save(snap)
         if use_norm:
             env.save(_stats_path(run_dir, budget))
-        # Evaluate what was saved (statistics frozen), exactly as a later reader sees it.
-        saved_model, normalizer = load_snapshot(run_dir, budget)
+        if use_norm:
+            # Evaluate what was saved (statistics frozen), exactly as a later reader sees it.
+            # NB: PPO.load builds a policy and so draws from torch's global RNG; the training
+            # after this snapshot therefore depends on the snapshot schedule (--budgets).
+            # Kept for the tuned runs of docs/data/sweeps (issue 12), which were made so.
+            eval_model, normalizer = load_snapshot(run_dir, budget)
+        else:  # the live model: snapshots do not perturb the training (the faithful runs)
+            eval_model, normalizer = model, None
         result = {"samples": budget, "timesteps": int(model.num_timesteps),
                   "episodes": int(model.num_timesteps) / EPISODE_STEPS,
                   "wall_seconds": time.time() - t_start,
-                  **evaluate(saved_model, waypoints, normalizer)}
+                  **evaluate(eval_model, waypoints, normalizer)}
         progress["snapshots"].append(result)
         tmp = progress_path + ".tmp"
         with open(tmp, "w") as f:

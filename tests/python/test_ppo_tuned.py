@@ -26,7 +26,8 @@ def test_presets_keep_the_spec_default_and_validate():
 def test_normalized_run_saves_freezes_and_restores_statistics(tmp_path):
     out = tmp_path / "ppo"
     run_dir = out / "ideal_seed3"
-    prog = ppo.run("ideal", 3, str(out), [5], n_envs=2, preset="tuned", learning_rate=3e-4)
+    prog = ppo.run("ideal", 3, str(out), [5], n_envs=2, preset="tuned", learning_rate=3e-4,
+                   test_waypoints=3)
     assert prog["settings"]["gamma"] == ppo.PRESETS["tuned"]["gamma"]
     assert prog["settings"]["learning_rate"] == 3e-4
     stats5 = run_dir / "vecnormalize_5.pkl"
@@ -47,7 +48,8 @@ def test_normalized_run_saves_freezes_and_restores_statistics(tmp_path):
     assert prog["snapshots"][0]["terminal_distance_per_waypoint"][:3] == pytest.approx(
         saved_eval["terminal_distance_per_waypoint"], abs=1e-12)
 
-    prog = ppo.run("ideal", 3, str(out), [5, 10], n_envs=2, preset="tuned", learning_rate=3e-4)
+    prog = ppo.run("ideal", 3, str(out), [5, 10], n_envs=2, preset="tuned", learning_rate=3e-4,
+                   test_waypoints=3)
     assert [s["timesteps"] for s in prog["snapshots"]] == [2048, 4096]
     with open(run_dir / "vecnormalize_10.pkl", "rb") as f:
         resumed = pickle.load(f)
@@ -59,11 +61,25 @@ def test_normalized_run_saves_freezes_and_restores_statistics(tmp_path):
 
 def test_resume_with_other_settings_is_refused_with_the_difference(tmp_path):
     out = tmp_path / "ppo"
-    ppo.run("robust", 4, str(out), [5], n_envs=2, preset="tuned")
+    ppo.run("robust", 4, str(out), [5], n_envs=2, preset="tuned", test_waypoints=2)
     with pytest.raises(ValueError, match=r"other settings.*gamma: saved 0\.999, requested 0\.99"):
-        ppo.run("robust", 4, str(out), [5, 10], n_envs=2)  # the faithful preset
+        ppo.run("robust", 4, str(out), [5, 10], n_envs=2, test_waypoints=2)  # faithful preset
     with pytest.raises(ValueError, match="normalize"):
-        ppo.run("robust", 4, str(out), [5, 10], n_envs=2, preset="tuned", normalize="obs")
+        ppo.run("robust", 4, str(out), [5, 10], n_envs=2, preset="tuned", normalize="obs",
+                test_waypoints=2)
+    with pytest.raises(ValueError, match="test_waypoints"):
+        ppo.run("robust", 4, str(out), [5, 10], n_envs=2, preset="tuned")
     assert ppo.main(["--variant", "robust", "--seed", "4", "--out", str(out), "--budgets", "5,10",
-                     "--n-envs", "2", "--gamma", "0.98", "--preset", "tuned"]) == 2
+                     "--n-envs", "2", "--gamma", "0.98", "--preset", "tuned"]) == 2  # CLI: exit 2
     assert not (out / "robust_seed4" / "model_10.zip").exists()
+
+
+def test_faithful_snapshots_do_not_perturb_the_training(tmp_path):
+    import torch
+    a = ppo.run("ideal", 5, str(tmp_path / "a"), [5, 10], n_envs=2, test_waypoints=3)
+    b = ppo.run("ideal", 5, str(tmp_path / "b"), [10], n_envs=2, test_waypoints=3)
+    assert a["snapshots"][1]["terminal_distance_per_waypoint"] == \
+        b["snapshots"][0]["terminal_distance_per_waypoint"]
+    pa = ppo.load_snapshot(str(tmp_path / "a" / "ideal_seed5"), 10)[0].policy.state_dict()
+    pb = ppo.load_snapshot(str(tmp_path / "b" / "ideal_seed5"), 10)[0].policy.state_dict()
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
