@@ -149,14 +149,14 @@ def learning_curves(path: str, hygipo: dict, faithful: dict, tuned: dict, perfec
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8.0, 5.2))
+    fig, ax = plt.subplots(figsize=(10.5, 5.2))
 
     def band(x, m, s, label, color, marker=None, ls="-"):
         x, m, s = map(np.asarray, (x, m, s))
         ax.plot(x, m, ls, color=color, marker=marker, ms=4, label=label, lw=1.6)
         ax.fill_between(x, np.maximum(m - s, 1e-4), m + s, color=color, alpha=0.18, lw=0)
 
-    for summ, label, color in ((hygipo, "HyGIPO", "C0"), (perfect, "perfect model (f_A = f_R)", "C9")):
+    for summ, label, color in ((hygipo, "HyGIPO", "C0"), (perfect, "perfect model (f_A = f_R)", "C5")):
         if summ:
             ev = [e for e in summ["evaluations"] if e["samples"] > 0]
             band([e["samples"] for e in ev], [e["terminal_distance"]["mean"] for e in ev],
@@ -188,7 +188,7 @@ def learning_curves(path: str, hygipo: dict, faithful: dict, tuned: dict, perfec
     ax.set_ylabel("test terminal distance |p_N − p_ref| [m]")
     ax.set_title("Terminal distance vs real samples (mean ± std across trials / seeds)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7.5, loc="lower left", ncol=2)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
