@@ -35,7 +35,7 @@ def test_expand_grid_into_jobs(paper_config):
 
 
 def test_two_job_sweep_through_local_ray(tmp_path, paper_config, hygipo_binary):
-    ray = pytest.importorskip("ray")
+    import ray  # python/requirements.txt; a missing Ray fails the test, not skips it
     spec = {"jobs": [
         {"kind": "hygipo", "name": "tiny", "config": paper_config, "seeds": [0, 1], "trials": 1,
          "threads": 1, "set": ["experiment.updates=1", "experiment.test_waypoints=2"]},
