@@ -2,11 +2,15 @@
 // in-process; a process that crashes, hangs, answers garbage, the wrong id or an error costs
 // only the affected rollouts (logged, not used), the run completes and its checkpoint resumes.
 #include <gtest/gtest.h>
+#include <signal.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include "hygipo/external_system.hpp"
+#include "hygipo/mlp_policy.hpp"
 
 namespace {
 namespace fs = std::filesystem;
@@ -117,4 +121,24 @@ TEST_F(ExternalTest, MissingCommandIsAConfigError) {
   EXPECT_NE(r.err.find("real.command"), std::string::npos) << r.err;
 }
 
+}  // namespace
+
+namespace {
+// A child that dies before reading its request: the write hits a closed pipe. The learner gets
+// a failed rollout (not a SIGPIPE death), and the process's SIGPIPE disposition is untouched —
+// the library changes no process-wide signal state.
+TEST(ExternalProcess, DeadChildIsAFailedRolloutAndSignalsStayUntouched) {
+  const auto policy = std::make_shared<hygipo::MlpPolicy>(std::vector<int>{21, 4, 3}, 18, 18,
+                                                          std::vector<int>{0, 1, 2});
+  hygipo::ExternalSystem real({"sh", "-c", "exec 0<&-; sleep 0.2"}, 5.0,
+                              [](const hygipo::Vector&) { return nlohmann::json::object(); }, 18, 3);
+  hygipo::Rng rng(1, 0);
+  const hygipo::Vector theta = policy->initial_parameters(rng);
+  const hygipo::Trajectory tr =
+      real.rollout(*policy, theta, hygipo::Vector::Zero(18), hygipo::Vector::Zero(18), 5);
+  EXPECT_FALSE(tr.failure.empty());
+  struct sigaction current {};
+  ASSERT_EQ(sigaction(SIGPIPE, nullptr, &current), 0);
+  EXPECT_EQ(current.sa_handler, SIG_DFL);
+}
 }  // namespace

@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <poll.h>
+#include <pthread.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -13,6 +14,30 @@
 #include <limits>
 
 namespace hygipo {
+
+namespace {
+/// write(2) to a pipe whose reader may have died, without touching process-wide signal state:
+/// SIGPIPE is blocked in this thread for the call, and one the call raised is consumed before
+/// the mask is restored, so a dead child yields EPIPE instead of killing the learner.
+ssize_t write_without_sigpipe(int fd, const char* data, size_t size) {
+  sigset_t pipe_signal, old_mask, pending;
+  sigemptyset(&pipe_signal);
+  sigaddset(&pipe_signal, SIGPIPE);
+  pthread_sigmask(SIG_BLOCK, &pipe_signal, &old_mask);
+  sigpending(&pending);
+  const bool already_pending = sigismember(&pending, SIGPIPE) == 1;
+  const ssize_t k = write(fd, data, size);
+  const int error = errno;
+  if (k < 0 && error == EPIPE && !already_pending) {
+    const timespec no_wait{0, 0};
+    while (sigtimedwait(&pipe_signal, nullptr, &no_wait) < 0 && errno == EINTR) {
+    }
+  }
+  pthread_sigmask(SIG_SETMASK, &old_mask, nullptr);
+  errno = error;
+  return k;
+}
+}  // namespace
 
 namespace {
 constexpr const char* kProtocol = "hygipo-rollout";
@@ -67,7 +92,7 @@ struct ExternalSystem::Process {
   bool write_all(const std::string& s) {
     size_t done = 0;
     while (done < s.size()) {
-      const ssize_t k = write(to_child, s.data() + done, s.size() - done);
+      const ssize_t k = write_without_sigpipe(to_child, s.data() + done, s.size() - done);
       if (k < 0 && errno == EINTR) continue;
       if (k <= 0) return false;
       done += static_cast<size_t>(k);
@@ -127,7 +152,6 @@ ExternalSystem::ExternalSystem(std::vector<std::string> command, double timeout_
       m_(input_dim) {
   if (command_.empty()) throw InputError("real.command must name the process to run");
   if (!(timeout_ > 0)) throw InputError("real.timeout_seconds must be > 0");
-  signal(SIGPIPE, SIG_IGN);  // a dead child must not kill the learner
 }
 
 ExternalSystem::~ExternalSystem() = default;
