@@ -94,10 +94,10 @@ if(HYGIPO_BUILD_TESTS)
   # Heap-allocation counting (malloc and operator new interposed): their own executables;
   # not under the sanitizers, which own the allocator.
   if(NOT HYGIPO_SANITIZE)
-    add_executable(hygipo_update_alloc_tests tests/test_update_alloc.cpp)
+    add_executable(hygipo_update_alloc_tests tests/test_update_alloc.cpp tests/alloc_counter.cpp)
     target_link_libraries(hygipo_update_alloc_tests PRIVATE hygipo_quadcopter GTest::gtest_main)
     gtest_discover_tests(hygipo_update_alloc_tests DISCOVERY_TIMEOUT 60)
-    add_executable(hygipo_alloc_tests tests/test_qp_alloc.cpp)
+    add_executable(hygipo_alloc_tests tests/test_qp_alloc.cpp tests/alloc_counter.cpp)
     target_link_libraries(hygipo_alloc_tests PRIVATE hygipo_core GTest::gtest_main)
     gtest_discover_tests(hygipo_alloc_tests DISCOVERY_TIMEOUT 60)
   endif()

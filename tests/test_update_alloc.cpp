@@ -1,100 +1,21 @@
 // A steady-state HyGIPO update allocates no heap memory beyond the Cholesky factorization of H
-// (Drake's LimitMalloc idea): after a
-// warm-up update at the same batch shape, every further update runs with the allocation
-// counter armed. The counter interposes malloc/calloc/realloc/posix_memalign/aligned_alloc
-// (Eigen's aligned allocations go through malloc) and operator new, so nothing escapes it.
-// Its own executable, so that the interposition touches no other test.
+// (Drake's LimitMalloc idea): after a warm-up update at the same batch shape, every further
+// update runs with the allocation counter (tests/alloc_counter.cpp) armed.
 #include <gtest/gtest.h>
-#include <malloc.h>
 
-#include <atomic>
-#include <cstdlib>
-#include <new>
+#include <vector>
 
+#include "alloc_counter.hpp"
 #include "double_integrator.hpp"
 #include "hygipo/blas.hpp"
 #include "hygipo/learner.hpp"
 #include "hygipo/qp.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void* __libc_memalign(size_t, size_t);
-void __libc_free(void*);
-}
-
-namespace {
-std::atomic<bool> g_armed{false};
-std::atomic<long> g_allocations{0};
-void count() {
-  if (g_armed.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-}
-}  // namespace
-
-extern "C" {
-void* malloc(size_t n) {
-  count();
-  return __libc_malloc(n);
-}
-void* calloc(size_t a, size_t b) {
-  count();
-  return __libc_calloc(a, b);
-}
-void* realloc(void* p, size_t n) {
-  count();
-  return __libc_realloc(p, n);
-}
-void free(void* p) { __libc_free(p); }
-int posix_memalign(void** out, size_t align, size_t n) {
-  count();
-  *out = __libc_memalign(align, n);
-  return *out ? 0 : ENOMEM;
-}
-void* aligned_alloc(size_t align, size_t n) {
-  count();
-  return __libc_memalign(align, n);
-}
-void* memalign(size_t align, size_t n) {
-  count();
-  return __libc_memalign(align, n);
-}
-}
-
-void* operator new(size_t n) {
-  count();
-  if (void* p = __libc_malloc(n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](size_t n) { return operator new(n); }
-void* operator new(size_t n, std::align_val_t a) {
-  count();
-  if (void* p = __libc_memalign(static_cast<size_t>(a), n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](size_t n, std::align_val_t a) { return operator new(n, a); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, size_t) noexcept { __libc_free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { __libc_free(p); }
-void operator delete(void* p, size_t, std::align_val_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, size_t, std::align_val_t) noexcept { __libc_free(p); }
-
 namespace {
 using namespace hygipo;
 
-/// Allocations made by `f` with the counter armed.
-template <class F>
-long allocations_in(F&& f) {
-  g_allocations = 0;
-  g_armed = true;
-  f();
-  g_armed = false;
-  return g_allocations.load();
-}
+using hygipo::test_support::allocations_in;
 
 TEST(AllocationCounter, CountsEigenAndStdAllocations) {
   EXPECT_GE(allocations_in([] {
