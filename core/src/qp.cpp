@@ -104,7 +104,8 @@ struct QpSolver::Impl {
 QpSolver::QpSolver() : impl_(std::make_unique<Impl>()) {}
 
 QpSolver::QpSolver(Index n) : QpSolver() {
-  impl_->llt = Eigen::LLT<Matrix>(n);
+  // The factor's storage is sized by the first setup() (assigning a preallocated Eigen::LLT
+  // would copy its uninitialized status); steady-state setups at that size reuse it.
   impl_->z_unconstrained.resize(n);
 }
 

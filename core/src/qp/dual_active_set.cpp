@@ -31,9 +31,7 @@ DualActiveSetWorkspace::Gram& DualActiveSetWorkspace::gram(Index q) {
   if (static_cast<Index>(grams.size()) <= q) grams.resize(static_cast<size_t>(q) + 1);
   auto& entry = grams[static_cast<size_t>(q)];
   if (!entry) {
-    entry = std::make_unique<Gram>();
-    entry->product.resize(q, q);
-    entry->ldlt = Eigen::LDLT<Matrix>(q);
+    entry = std::make_unique<Gram>(q);
   }
   return *entry;
 }

@@ -37,6 +37,9 @@ struct DualActiveSetWorkspace {
   /// The LDLᵀ factorization of the q×q Gram matrix UᵀU and its storage, one per q met so far
   /// (the factorization keeps its storage only while its size stays the same).
   struct Gram {
+    /// Storage for a q × q Gram matrix and its factorization, sized here (constructing the
+    /// factorization in place: assigning a sized Eigen::LDLT copies its unset status).
+    explicit Gram(Index q) : product(q, q), ldlt(q) {}
     Matrix product;
     Eigen::LDLT<Matrix> ldlt;
   };
