@@ -33,36 +33,45 @@ if(HYGIPO_SANITIZE)
   add_link_options(${HYGIPO_SANITIZER_FLAGS})
 endif()
 
+# The algorithm (paper Sec. III): no files, no processes, no JSON.
 add_library(hygipo_core
-  core/src/io.cpp core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
+  core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
   core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
   core/src/blas.cpp core/src/learner.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
-  core/src/settings_fields.cpp
-  core/src/experiment.cpp core/src/external_system.cpp)
+  core/src/settings_fields.cpp core/src/experiment.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
-target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen
   PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK_ALLOCATION_LIMIT=1048576)
 
+# I/O apart from the algorithm: JSON files and settings as JSON, policy files, checkpoints and
+# run outputs, and the external-process transport (a real system behind a pipe).
+add_library(hygipo_io io/src/io.cpp io/src/policy_file.cpp io/src/run_output.cpp
+  io/src/external_system.cpp)
+target_include_directories(hygipo_io PUBLIC io/include)
+target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json)
+set_target_properties(hygipo_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/config.cpp
   quadcopter/src/hardware_sim.cpp)
 target_include_directories(hygipo_quadcopter PUBLIC quadcopter/include)
-target_link_libraries(hygipo_quadcopter PUBLIC hygipo_core)
+target_link_libraries(hygipo_quadcopter PUBLIC hygipo_io)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
-# The tool's commands as a library: the CLI and the Python module run the same code.
-add_library(hygipo_app apps/train.cpp apps/run_output.cpp apps/export.cpp apps/serve.cpp)
-target_link_libraries(hygipo_app PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
-target_compile_definitions(hygipo_app PRIVATE
+# The tool's commands as a library: the CLI (apps/main.cpp) and the Python module run the same code.
+add_library(hygipo_tool tool/src/train.cpp tool/src/export.cpp tool/src/serve.cpp)
+target_include_directories(hygipo_tool PUBLIC tool/include)
+target_link_libraries(hygipo_tool PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
+target_compile_definitions(hygipo_tool PRIVATE
   HYGIPO_PYTHON="${HYGIPO_PYTHON}"
   HYGIPO_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/python/plot_results.py")
-set_target_properties(hygipo_app PROPERTIES POSITION_INDEPENDENT_CODE ON)
+set_target_properties(hygipo_tool PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 add_executable(hygipo apps/main.cpp)
-target_link_libraries(hygipo PRIVATE hygipo_app CLI11::CLI11)
+target_link_libraries(hygipo PRIVATE hygipo_tool CLI11::CLI11)
 
 # Python module hygipo._core, built next to the package sources (python/hygipo) so that the
 # project's virtualenv imports it from the checkout (scripts/setup.sh registers python/).
@@ -71,7 +80,7 @@ if(HYGIPO_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
   find_package(pybind11 CONFIG REQUIRED)
   pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp)
-  target_link_libraries(_core PRIVATE hygipo_app)
+  target_link_libraries(_core PRIVATE hygipo_tool)
   set_target_properties(_core PROPERTIES LIBRARY_OUTPUT_DIRECTORY
     "${CMAKE_CURRENT_SOURCE_DIR}/python/hygipo")
 endif()
@@ -84,7 +93,7 @@ if(HYGIPO_BUILD_TESTS)
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
     tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp tests/test_formats.cpp
     tests/test_input_json.cpp tests/test_input_policy.cpp)
-  target_link_libraries(hygipo_tests PRIVATE hygipo_app proxsuite::proxsuite GTest::gtest_main)
+  target_link_libraries(hygipo_tests PRIVATE hygipo_tool proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"
     HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
@@ -105,7 +114,7 @@ if(HYGIPO_BUILD_TESTS)
   # Seeded random mutation of policy files, configs and checkpoints through their readers
   # (tests/fuzz/fuzz_readers.cpp): each must accept the input or throw InputError.
   add_executable(hygipo_fuzz_readers tests/fuzz/fuzz_readers.cpp)
-  target_link_libraries(hygipo_fuzz_readers PRIVATE hygipo_app)
+  target_link_libraries(hygipo_fuzz_readers PRIVATE hygipo_tool)
   target_compile_definitions(hygipo_fuzz_readers PRIVATE
     HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   set(HYGIPO_FUZZ_SECONDS 5 CACHE STRING "Wall-time budget of each fuzz test")

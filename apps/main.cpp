@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <iostream>
 
-#include "commands.hpp"
+#include "hygipo/commands.hpp"
 #include "hygipo/types.hpp"
 
 namespace {

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "hygipo/policy_file.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "hygipo/policy_file.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/rng.hpp"
 

@@ -6,7 +6,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "../apps/run_output.hpp"
+#include "hygipo/run_output.hpp"
 
 namespace {
 using namespace hygipo;
@@ -25,9 +25,9 @@ TEST(Formats, DocsTablesMatchTheCode) {
   const auto b = doc.find(begin), e = doc.find(end);
   ASSERT_NE(b, std::string::npos);
   ASSERT_NE(e, std::string::npos);
-  EXPECT_EQ(doc.substr(b + begin.size(), e - b - begin.size()), app::fields_markdown())
+  EXPECT_EQ(doc.substr(b + begin.size(), e - b - begin.size()), io::fields_markdown())
       << "docs/formats.md is out of date; replace its fields block with:\n"
-      << app::fields_markdown();
+      << io::fields_markdown();
 }
 
 /// A trial state whose every stored field holds a distinct, non-default value.
@@ -47,9 +47,9 @@ TrialState distinct_state() {
   int count = 1;
   for (int u = 0; u < 2; ++u) {
     IterationMetrics m;
-    for (const auto& f : app::metric_fields()) {
+    for (const auto& f : io::metric_fields()) {
       if (!f.set) continue;
-      const app::FieldValue kind = f.get(IterationMetrics{});
+      const io::FieldValue kind = f.get(IterationMetrics{});
       if (kind.index() == 0) f.set(m, next += 0.5);
       if (kind.index() == 1) f.set(m, static_cast<long long>(count++));
     }
@@ -58,8 +58,8 @@ TrialState distinct_state() {
     m.delivery_failure = u == 0 ? "" : "timed out, twice";
     for (int k = 0; k < u + 1; ++k) {
       Attempt a;
-      for (const auto& f : app::attempt_fields()) {
-        const app::FieldValue kind = f.get(Attempt{});
+      for (const auto& f : io::attempt_fields()) {
+        const io::FieldValue kind = f.get(Attempt{});
         if (kind.index() == 0) f.set(a, next += 0.5);
         if (kind.index() == 1) f.set(a, static_cast<long long>(count++));
       }
@@ -74,10 +74,10 @@ TrialState distinct_state() {
 
 TEST(Formats, CheckpointRoundTripsEveryStoredField) {
   const TrialState s = distinct_state();
-  const json j = app::trial_state_to_json(s);
-  const TrialState r = app::trial_state_from_json(json::parse(j.dump()), "test");
-  EXPECT_EQ(app::trial_state_to_json(r), j);
-  EXPECT_EQ(app::metrics_csv(r), app::metrics_csv(s));
+  const json j = io::trial_state_to_json(s);
+  const TrialState r = io::trial_state_from_json(json::parse(j.dump()), "test");
+  EXPECT_EQ(io::trial_state_to_json(r), j);
+  EXPECT_EQ(io::metrics_csv(r), io::metrics_csv(s));
   EXPECT_EQ(r.termination, s.termination);
   EXPECT_EQ(r.theta, s.theta);
   EXPECT_EQ(r.training_rng.state(), s.training_rng.state());
@@ -90,7 +90,7 @@ TEST(Formats, CheckpointRoundTripsEveryStoredField) {
 
 std::string load_error(const json& j) {
   try {
-    app::trial_state_from_json(j, "ckpt.json");
+    io::trial_state_from_json(j, "ckpt.json");
   } catch (const InputError& e) {
     return e.what();
   }
@@ -98,7 +98,7 @@ std::string load_error(const json& j) {
 }
 
 TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
-  const json good = app::trial_state_to_json(distinct_state());
+  const json good = io::trial_state_to_json(distinct_state());
   struct Case {
     const char* entry;
     json value;

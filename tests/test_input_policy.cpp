@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sys/wait.h>
 
+#include "hygipo/policy_file.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/mlp_policy.hpp"
 

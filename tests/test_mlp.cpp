@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hygipo/policy_file.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/mlp_policy.hpp"
 

@@ -8,7 +8,8 @@
 
 #include <random>
 
-#include "../../apps/commands.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/commands.hpp"
 #include "hygipo/experiment.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"

@@ -1,3 +1,4 @@
+#include "hygipo/policy_file.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
 #include "hygipo/external_system.hpp"

@@ -6,6 +6,7 @@
 #include <limits>
 #include <set>
 
+#include "hygipo/settings_json.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/settings_fields.hpp"

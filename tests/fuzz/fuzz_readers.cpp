@@ -1,6 +1,6 @@
 // Seeded random mutation fuzzer for the readers of everything a user (or a corrupted disk) can
 // hand hygipo: JSON text (parse_json_text), policy files (policy_from_json + MlpPolicy),
-// configs (quad::config_from_json) and checkpoints (app::trial_state_from_json).
+// configs (quad::config_from_json) and checkpoints (io::trial_state_from_json).
 //
 // The contract under test: a reader either accepts its input or throws InputError. Any other
 // exception is a failure; a crash or sanitizer report ends the process, and the input that
@@ -30,7 +30,8 @@
 #include <string>
 #include <vector>
 
-#include "../../apps/run_output.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/run_output.hpp"
 #include "hygipo/experiment.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/mlp_policy.hpp"
@@ -121,11 +122,11 @@ std::vector<std::string> checkpoint_seeds() {
   const quad::Benchmark bench = quad::make_benchmark(cfg);
   TrialState s = initial_trial_state(0, 5, *bench.policy, *bench.test_waypoints,
                                      cfg.trial.test_references, cfg.learner.trust_region);
-  std::vector<std::string> seeds{app::trial_state_to_json(s).dump()};
+  std::vector<std::string> seeds{io::trial_state_to_json(s).dump()};
   TrialRunner runner(bench.nominal, bench.policy, bench.real, bench.task, bench.waypoints,
                      cfg.learner, cfg.trial);
   runner.run(s, [](const TrialState&, const std::vector<Trajectory>&) {});
-  seeds.push_back(app::trial_state_to_json(s).dump());
+  seeds.push_back(io::trial_state_to_json(s).dump());
   return seeds;
 }
 
@@ -294,7 +295,7 @@ void read_config(const std::string& text) {
 }
 
 void read_checkpoint(const std::string& text) {
-  app::trial_state_from_json(parse_json_text(text, "fuzz checkpoint"), "fuzz checkpoint");
+  io::trial_state_from_json(parse_json_text(text, "fuzz checkpoint"), "fuzz checkpoint");
 }
 
 struct Target {

@@ -7,7 +7,6 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <limits>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 #include <variant>
@@ -52,19 +51,9 @@ const SettingTable<LearnerSettings>& learner_fields();
 
 namespace fields {
 
-/// The field's value as JSON (infinite numbers as "inf").
-template <class S>
-nlohmann::json get(const SettingField<S>& f, const S& s);
-/// Parses and range-checks `value` into the field; throws SettingError(key, rule).
-template <class S>
-void set(const SettingField<S>& f, S& s, const nlohmann::json& value);
 /// Throws SettingError for the first field whose value is outside its range or choices.
 template <class S>
 void check(const SettingTable<S>& table, const S& s);
-/// "| key | unit | range | default | meaning |" rows, keys prefixed by `prefix`.
-template <class S>
-std::string markdown_rows(const SettingTable<S>& table, std::string_view prefix);
-
 }  // namespace fields
 }  // namespace hygipo
 

@@ -12,7 +12,7 @@
 
 #include "hygipo/experiment.hpp"
 
-namespace hygipo::app {
+namespace hygipo::io {
 
 /// Version of the checkpoint format; older checkpoints are refused with a message.
 inline constexpr int kCheckpointVersion = 2;
@@ -54,4 +54,4 @@ struct MeanStd {
 };
 MeanStd mean_std(const std::vector<double>& v);
 
-}  // namespace hygipo::app
+}  // namespace hygipo::io

@@ -11,11 +11,12 @@
 #include <sstream>
 #include <thread>
 
-#include "commands.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/commands.hpp"
 #include "hygipo/blas.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
-#include "run_output.hpp"
+#include "hygipo/run_output.hpp"
 
 namespace hygipo::app {
 
@@ -62,7 +63,7 @@ std::string format_seconds(double s) {
 }
 
 json mean_std_json(const std::vector<double>& v) {
-  const MeanStd m = mean_std(v);
+  const io::MeanStd m = io::mean_std(v);
   return {{"mean", m.mean}, {"std", m.std}};
 }
 
@@ -134,7 +135,7 @@ void write_test_trajectories(const TrialState& s, const std::vector<Trajectory>&
   const size_t shown = std::min<size_t>(15, tests.size());
   std::string csv = trajectory_header(true);
   for (size_t i = 0; i < shown; ++i)
-    csv += trajectory_csv(tests[i], policy_outputs(*bench.policy, s.theta, tests[i]),
+    csv += io::trajectory_csv(tests[i], policy_outputs(*bench.policy, s.theta, tests[i]),
                           bench.command_period, true, static_cast<int>(i));
   write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
 }
@@ -232,7 +233,7 @@ int run_train(const TrainOptions& o) {
     const fs::path ckpt = tdir / "checkpoint.json";
     TrialState s;
     if (fs::exists(ckpt)) {
-      s = trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
+      s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
       // What the checkpoint reader cannot know: the run's network, references and seeds.
       auto refuse = [&](const std::string& what) {
         throw InputError("checkpoint " + ckpt.string() + ": " + what +
@@ -264,8 +265,8 @@ int run_train(const TrainOptions& o) {
       trial_runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
         // The trajectories first: once the checkpoint says "finished" they are never flown again.
         if (st.finished()) write_test_trajectories(st, tests, bench, tdir);
-        write_text_file_atomic(ckpt.string(), trial_state_to_json(st).dump() + "\n");
-        write_text_file_atomic((tdir / "metrics.csv").string(), metrics_csv(st));
+        write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
+        write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
         const IterationMetrics& m = st.history.back();
         if (!o.quiet) {
           std::ostringstream line;
@@ -277,7 +278,7 @@ int run_train(const TrainOptions& o) {
           if (m.update > 0)
             line << "  radius " << std::setprecision(4) << m.update_summary.final_attempt().radius
                  << "  " << format_seconds(m.update_summary.total_seconds) << "  ["
-                 << describe_update(m) << "]";
+                 << io::describe_update(m) << "]";
           std::cout << line.str() << std::endl;
         }
         if (m.update > 0) ++updates_this_process;
@@ -336,7 +337,7 @@ int run_rollout(const RolloutOptions& o) {
   if (!tr.failure.empty()) throw std::runtime_error("the real system failed: " + tr.failure);
   const std::string csv =
       trajectory_header(false) +
-      trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
+      io::trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
                      bench.command_period, false, 0);
   write_text_file_atomic(o.out_path, csv);
   return 0;

@@ -1,11 +1,11 @@
-#include "run_output.hpp"
+#include "hygipo/run_output.hpp"
 
 #include <cmath>
 #include <iomanip>
 #include <limits>
 #include <sstream>
 
-namespace hygipo::app {
+namespace hygipo::io {
 
 namespace {
 using nlohmann::json;
@@ -439,4 +439,4 @@ MeanStd mean_std(const std::vector<double>& v) {
   return r;
 }
 
-}  // namespace hygipo::app
+}  // namespace hygipo::io

@@ -4,7 +4,8 @@
 #include <cstdint>
 #include <iostream>
 
-#include "commands.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/commands.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 

@@ -5,7 +5,8 @@
 #include <regex>
 #include <sstream>
 
-#include "commands.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/commands.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/mlp_policy.hpp"
 
