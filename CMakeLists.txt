@@ -35,7 +35,7 @@ endif()
 
 # The algorithm (paper Sec. III): no files, no processes, no JSON.
 add_library(hygipo_core
-  core/src/task.cpp core/src/model_system.cpp core/src/mlp_policy.cpp
+  core/src/task.cpp core/src/model_system.cpp core/src/linear_model.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
   core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
   core/src/blas.cpp core/src/learner.cpp
@@ -49,10 +49,11 @@ target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK
 
 # I/O apart from the algorithm: JSON files and settings as JSON, policy files, checkpoints and
 # run outputs, and the external-process transport (a real system behind a pipe).
-add_library(hygipo_io io/src/io.cpp io/src/policy_file.cpp io/src/run_output.cpp
-  io/src/external_system.cpp)
+add_library(hygipo_io io/src/io.cpp io/src/settings_json.cpp io/src/policy_file.cpp
+  io/src/run_output.cpp io/src/run_summary.cpp io/src/external_system.cpp
+  io/src/generated_model.cpp)
 target_include_directories(hygipo_io PUBLIC io/include)
-target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json)
+target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json PRIVATE ${CMAKE_DL_LIBS})
 set_target_properties(hygipo_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 add_library(hygipo_quadcopter quadcopter/src/benchmark.cpp quadcopter/src/config.cpp
@@ -62,7 +63,8 @@ target_link_libraries(hygipo_quadcopter PUBLIC hygipo_io)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # The tool's commands as a library: the CLI (apps/main.cpp) and the Python module run the same code.
-add_library(hygipo_tool tool/src/train.cpp tool/src/export.cpp tool/src/serve.cpp)
+add_library(hygipo_tool tool/src/train.cpp tool/src/export.cpp tool/src/serve.cpp
+  tool/src/user_run.cpp)
 target_include_directories(hygipo_tool PUBLIC tool/include)
 target_link_libraries(hygipo_tool PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(hygipo_tool PRIVATE
@@ -79,7 +81,7 @@ option(HYGIPO_BUILD_PYTHON "Build the Python module hygipo._core" ON)
 if(HYGIPO_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp)
+  pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp python/src/user_bindings.cpp)
   target_link_libraries(_core PRIVATE hygipo_tool)
   set_target_properties(_core PROPERTIES LIBRARY_OUTPUT_DIRECTORY
     "${CMAKE_CURRENT_SOURCE_DIR}/python/hygipo")

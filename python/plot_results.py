@@ -46,7 +46,9 @@ def summary_info(run_dir):
     except (OSError, ValueError):
         return 50, 0.20, "paper, 100 samples (0.20 m)"
     n = s.get("protocol", {}).get("test_waypoints", 50)
-    ref = s.get("paper_reference", {})
+    ref = s.get("paper_reference")
+    if ref is None:  # a user's own system (hygipo.train_system): no paper number to show
+        return n, None, ""
     if "hardware_terminal_distance" in ref:
         v = ref["hardware_terminal_distance"]["mean"]
         return n, v, f"paper, hardware ({v:.2f} m)"
@@ -85,7 +87,7 @@ def learning_curves(run_dir, trials):
         ax.plot(samples[ok], mean[ok], color="C0", label=f"HyGIPO (mean of {len(trials)} trials)")
         ax.fill_between(samples[ok], (mean - std)[ok], (mean + std)[ok], color="C0", alpha=0.25,
                         label="± std")
-        if key == "terminal_distance_mean":
+        if key == "terminal_distance_mean" and ref_value is not None:
             ax.axhline(ref_value, color="C3", ls="--", lw=1, label=ref_label)
         _finish_axes(ax, "samples (real rollouts)", label, log)
     return _save(fig, run_dir, "learning_curves.png")
@@ -137,7 +139,15 @@ def plot_run(run_dir):
     trials = [read_csv(p) for p in paths]
     print("wrote", learning_curves(run_dir, trials))
     print("wrote", cost_per_iteration(run_dir, trials))
-    print("wrote", test_trajectories(run_dir))
+    # The 3-D flight plot needs the quadcopter's position columns and waypoint file.
+    tdir = os.path.join(run_dir, "trial_0")
+    try:
+        with open(os.path.join(tdir, "test_trajectories.csv")) as f:
+            header = f.readline().strip().split(",")
+    except OSError:
+        header = []
+    if {"px", "py", "pz"} <= set(header) and os.path.exists(os.path.join(tdir, "test_waypoints.csv")):
+        print("wrote", test_trajectories(run_dir))
     return 0
 
 

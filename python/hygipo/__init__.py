@@ -6,6 +6,8 @@ The C++ library does the work; this package exposes it:
   rollouts of a policy, the test protocol's waypoints and metrics;
 - ``train(config, ...)`` — the HyGIPO trainer, the same code path as ``hygipo train``;
 - ``load_policy`` / ``save_policy`` — the hygipo-policy JSON format;
+- ``train_system`` and ``casadi_model``, ``python_model``, ``GymnasiumSystem``, ``Task``,
+  ``mlp_policy`` — your own system (docs/your_system.md, hygipo/system.py);
 - Gymnasium environment ``hygipo/QuadWaypoint-v0`` (registered on import) and a natively
   vectorized SB3 ``VecEnv`` (``hygipo.envs``).
 """
@@ -21,7 +23,12 @@ import numpy as np
 
 from ._core import BatchSimulator, InputError, Simulator, load_policy as _load_policy, run_train
 
-__all__ = ["Simulator", "BatchSimulator", "InputError", "train", "load_policy", "save_policy"]
+from .system import (GymnasiumSystem, RolloutFailed, Task, casadi_model, external_process,
+                     mlp_policy, model_system, python_model, train_system)
+
+__all__ = ["Simulator", "BatchSimulator", "InputError", "train", "load_policy", "save_policy",
+           "GymnasiumSystem", "RolloutFailed", "Task", "casadi_model", "external_process",
+           "mlp_policy", "model_system", "python_model", "train_system"]
 
 
 def load_policy(path: str) -> np.ndarray:

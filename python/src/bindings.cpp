@@ -240,6 +240,8 @@ int train_entry(const std::string& config_path, const std::string& out_dir,
 
 }  // namespace
 
+void register_user_api(py::module_& m);  // user_bindings.cpp
+
 PYBIND11_MODULE(_core, m) {
   m.doc() = "hygipo C++ core: simulators, policy, test protocol, trainer";
   py::register_exception<InputError>(m, "InputError", PyExc_ValueError);
@@ -283,4 +285,5 @@ PYBIND11_MODULE(_core, m) {
         py::arg("trials") = 0, py::arg("updates") = -1,
         py::arg("overrides") = std::vector<std::string>{}, py::arg("quiet") = true,
         py::arg("no_plots") = true, "The CLI's `hygipo train` (same code path).");
+  register_user_api(m);
 }

@@ -17,6 +17,7 @@
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/run_output.hpp"
+#include "hygipo/run_summary.hpp"
 
 namespace hygipo::app {
 
@@ -32,26 +33,9 @@ const std::vector<std::string>& state_names() {
   return names;
 }
 
-std::string trajectory_header(bool with_index) {
-  std::string h = with_index ? "waypoint_index,t" : "t";
-  for (const auto& n : state_names()) h += "," + n;
-  return h + ",u_x,u_y,u_z\n";
-}
-
-/// Policy outputs h(x_t) at every state of the trajectory (the last one is not applied).
-Matrix policy_outputs(const Policy& policy, const Vector& theta, const Trajectory& tr) {
-  Matrix out(policy.output_dim(), tr.states.cols());
-  auto data = policy.make_data();
-  Vector u(policy.output_dim());
-  for (Index t = 0; t < tr.states.cols(); ++t) {
-    if (!tr.states.col(t).allFinite()) {
-      out.col(t).setConstant(std::numeric_limits<double>::quiet_NaN());
-      continue;
-    }
-    policy.evaluate(tr.states.col(t), tr.reference, theta, *data, u);
-    out.col(t) = u;
-  }
-  return out;
+const std::vector<std::string>& input_names() {
+  static const std::vector<std::string> names{"u_x", "u_y", "u_z"};
+  return names;
 }
 
 struct StopRequested {};
@@ -62,59 +46,14 @@ std::string format_seconds(double s) {
   return o.str();
 }
 
-json mean_std_json(const std::vector<double>& v) {
-  const io::MeanStd m = io::mean_std(v);
-  return {{"mean", m.mean}, {"std", m.std}};
-}
-
-/// summary.json: across-trial statistics at every evaluation point and at the end.
+/// summary.json: the generic across-trial statistics plus the paper's reference numbers.
 json make_summary(const std::vector<TrialState>& trials, const quad::BenchmarkConfig& cfg,
                   double wall_seconds) {
-  json s;
-  s["format"] = "hygipo-summary";
-  s["version"] = 1;
-  s["trials"] = trials.size();
-  s["seeds"] = json::array();
-  for (const auto& t : trials) s["seeds"].push_back(t.seed);
-  size_t points = trials.front().history.size();
-  for (const auto& t : trials) points = std::min(points, t.history.size());
-  s["evaluations"] = json::array();
-  for (size_t e = 0; e < points; ++e) {
-    std::vector<double> dist, cost, learn;
-    for (const auto& t : trials) {
-      dist.push_back(t.history[e].terminal_mean);
-      cost.push_back(t.history[e].test_cost);
-      if (e > 0) learn.push_back(t.history[e].learning_cost);
-    }
-    json p = {{"update", e},
-              {"samples", trials.front().history[e].samples},
-              {"terminal_distance", mean_std_json(dist)},
-              {"test_cost", mean_std_json(cost)}};
-    if (e > 0) p["learning_cost"] = mean_std_json(learn);
-    s["evaluations"].push_back(p);
-  }
-  std::vector<double> fdist, fcost;
-  std::vector<int> fsamples;
-  for (const auto& t : trials) {
-    fdist.push_back(t.history.back().terminal_mean);
-    fcost.push_back(t.history.back().test_cost);
-    fsamples.push_back(t.history.back().samples);
-  }
-  s["final_terminal_distance"] = mean_std_json(fdist);
-  s["final_test_cost"] = mean_std_json(fcost);
-  s["final_samples"] = fsamples;
-  s["stopped_early"] = json::array();
-  for (const auto& t : trials)
-    if (t.termination == TrialTermination::ConsecutiveFailures)
-      s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_message()}});
-  s["wall_seconds_this_process"] = wall_seconds;
+  json s = io::summary_json(trials, cfg.trial, wall_seconds);
   if (cfg.real_system == "hardware")
     s["paper_reference"] = {{"hardware_terminal_distance", {{"mean", 0.12}}}};  // Sec. VI
   else
     s["paper_reference"] = {{"final_terminal_distance_100_samples", {{"mean", 0.20}, {"std", 0.07}}}};
-  s["protocol"] = {{"updates_per_trial", cfg.trial.updates},
-                   {"rollouts_per_update", cfg.trial.batch_size},
-                   {"test_waypoints", cfg.trial.test_references}};
   return s;
 }
 
@@ -132,12 +71,10 @@ void write_trial_outputs(const TrialState& s, const quad::Benchmark& bench, cons
 /// waypoints (the very trajectories that were scored; nothing is flown again).
 void write_test_trajectories(const TrialState& s, const std::vector<Trajectory>& tests,
                              const quad::Benchmark& bench, const fs::path& dir) {
-  const size_t shown = std::min<size_t>(15, tests.size());
-  std::string csv = trajectory_header(true);
-  for (size_t i = 0; i < shown; ++i)
-    csv += io::trajectory_csv(tests[i], policy_outputs(*bench.policy, s.theta, tests[i]),
-                          bench.command_period, true, static_cast<int>(i));
-  write_text_file_atomic((dir / "test_trajectories.csv").string(), csv);
+  write_text_file_atomic((dir / "test_trajectories.csv").string(),
+                         io::test_trajectories_csv(tests, *bench.policy, s.theta,
+                                                   bench.command_period, 15, state_names(),
+                                                   input_names()));
 }
 
 /// Runs the plot script on a finished run directory, with an argument vector (never a shell
@@ -336,8 +273,8 @@ int run_rollout(const RolloutOptions& o) {
                 .rollout(*bench.policy, pf.theta, bench.task.initial_state, ref, bench.task.horizon);
   if (!tr.failure.empty()) throw std::runtime_error("the real system failed: " + tr.failure);
   const std::string csv =
-      trajectory_header(false) +
-      io::trajectory_csv(tr, policy_outputs(*bench.policy, pf.theta, tr),
+      io::trajectory_header(state_names(), input_names(), false) +
+      io::trajectory_csv(tr, io::policy_outputs(*bench.policy, pf.theta, tr),
                      bench.command_period, false, 0);
   write_text_file_atomic(o.out_path, csv);
   return 0;

@@ -147,3 +147,14 @@ std::string markdown_rows(const SettingTable<S>& table, std::string_view prefix)
 }
 
 }  // namespace hygipo::fields
+
+namespace hygipo {
+
+/// LearnerSettings as JSON: its own fields at the top level, "trust_region" and "qp" as
+/// objects (every key of the three tables; `threads` is a run setting and not included).
+nlohmann::json learner_settings_to_json(const LearnerSettings& s);
+/// Starts from the defaults and sets the keys present; an unknown key, a wrong type or a value
+/// outside its range is an InputError naming `source`, the key path and the rule.
+LearnerSettings learner_settings_from_json(const nlohmann::json& j, const std::string& source);
+
+}  // namespace hygipo

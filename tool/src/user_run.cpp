@@ -1,0 +1,236 @@
+#include "hygipo/user_run.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <set>
+#include <sstream>
+
+#include "hygipo/blas.hpp"
+#include "hygipo/io.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/run_output.hpp"
+#include "hygipo/run_summary.hpp"
+#include "hygipo/settings_json.hpp"
+
+namespace hygipo::app {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+json number(double x) {
+  if (std::isinf(x)) return x > 0 ? json("inf") : json("-inf");
+  return x;
+}
+
+json vector_json(const Vector& v) {
+  json a = json::array();
+  for (Index i = 0; i < v.size(); ++i) a.push_back(number(v[i]));
+  return a;
+}
+
+std::vector<std::string> names_or_default(const std::vector<std::string>& names, int n,
+                                          const std::string& stem) {
+  if (!names.empty()) return names;
+  std::vector<std::string> out;
+  for (int i = 0; i < n; ++i) out.push_back(stem + std::to_string(i));
+  return out;
+}
+
+/// Keys (one level into objects) whose values differ between two records.
+std::vector<std::string> differing_keys(const json& a, const json& b) {
+  std::vector<std::string> out;
+  std::set<std::string> keys;
+  for (const auto& [k, v] : a.items()) keys.insert(k);
+  for (const auto& [k, v] : b.items()) keys.insert(k);
+  for (const auto& k : keys) {
+    const json va = a.value(k, json()), vb = b.value(k, json());
+    if (va == vb) continue;
+    if (va.is_object() && vb.is_object()) {
+      for (const auto& sub : differing_keys(va, vb)) out.push_back(k + "." + sub);
+    } else {
+      out.push_back(k);
+    }
+  }
+  return out;
+}
+
+std::string references_csv(const std::vector<Vector>& refs) {
+  std::ostringstream o;
+  o << std::setprecision(17) << "index";
+  const Index n = refs.empty() ? 0 : refs.front().size();
+  for (Index i = 0; i < n; ++i) o << ",r" << i;
+  o << '\n';
+  for (size_t k = 0; k < refs.size(); ++k) {
+    o << k;
+    for (Index i = 0; i < refs[k].size(); ++i) o << ',' << refs[k][i];
+    o << '\n';
+  }
+  return o.str();
+}
+
+/// What the checkpoint reader cannot know: this problem's network, references and seeds.
+void check_checkpoint_fits(const TrialState& s, const UserProblem& p, int trial,
+                           const fs::path& ckpt) {
+  auto refuse = [&](const std::string& what) {
+    throw InputError("checkpoint " + ckpt.string() + ": " + what +
+                     "; restore the file from a backup or start a new run");
+  };
+  if (s.theta.size() != p.policy->num_params())
+    refuse("theta has " + std::to_string(s.theta.size()) + " entries, the policy needs " +
+           std::to_string(p.policy->num_params()));
+  if (s.trial != trial) refuse("trial is " + std::to_string(s.trial) + ", expected " + std::to_string(trial));
+  if (s.seed != p.seed + static_cast<std::uint64_t>(trial)) refuse("seed does not match the run's seed");
+  if (static_cast<int>(s.test_references.size()) != p.trial.test_references)
+    refuse("it has " + std::to_string(s.test_references.size()) + " test references, the run " +
+           std::to_string(p.trial.test_references));
+  for (const auto& r : s.test_references)
+    if (r.size() != p.policy->reference_dim()) refuse("a test reference has the wrong size");
+  if (s.completed_updates > p.trial.updates) refuse("completed_updates exceeds the run's updates");
+  const auto& tr = p.learner.trust_region;
+  if (!(s.trust_radius >= tr.min_radius && s.trust_radius <= tr.max_radius))
+    refuse("trust_radius outside [min_radius, max_radius]");
+}
+
+}  // namespace
+
+void UserProblem::validate() const {
+  if (!nominal) throw InputError("problem: no nominal model");
+  if (!policy) throw InputError("problem: no policy");
+  if (!real) throw InputError("problem: no real system");
+  if (!training_references || !test_references)
+    throw InputError("problem: training and test reference samplers are required");
+  UpdateProblem{nominal, policy, task, learner, {}}.validate();
+  trial.validate();
+  if (policy->reference_dim() != nominal->state_dim())
+    throw InputError("problem: the policy's references have " + std::to_string(policy->reference_dim()) +
+                     " entries; references are target states and need " +
+                     std::to_string(nominal->state_dim()));
+  if (trials < 1) throw InputError("problem: trials must be at least 1");
+  if (!state_names.empty() && static_cast<int>(state_names.size()) != nominal->state_dim())
+    throw InputError("problem: " + std::to_string(state_names.size()) + " state names for " +
+                     std::to_string(nominal->state_dim()) + " states");
+  if (!input_names.empty() && static_cast<int>(input_names.size()) != nominal->input_dim())
+    throw InputError("problem: " + std::to_string(input_names.size()) + " input names for " +
+                     std::to_string(nominal->input_dim()) + " inputs");
+  if (!(step_seconds > 0) || !std::isfinite(step_seconds))
+    throw InputError("problem: step_seconds must be positive and finite");
+}
+
+json problem_record(const UserProblem& p) {
+  json task = {{"horizon", p.task.horizon},
+               {"initial_state", vector_json(p.task.initial_state)},
+               {"running_weight", vector_json(p.task.running_weight)},
+               {"terminal_weight", vector_json(p.task.terminal_weight)},
+               {"state_lower", vector_json(p.task.state_lower)},
+               {"state_upper", vector_json(p.task.state_upper)},
+               {"input_lower", vector_json(p.task.input_lower)},
+               {"input_upper", vector_json(p.task.input_upper)}};
+  json training_refs = json::array();
+  for (const auto& r : p.trial.training_references) training_refs.push_back(vector_json(r));
+  json trial = {{"updates", p.trial.updates},
+                {"batch_size", p.trial.batch_size},
+                {"test_references", p.trial.test_references},
+                {"max_consecutive_failures", p.trial.max_consecutive_failures},
+                {"training_references", training_refs},
+                {"rollouts_per_reference", p.trial.rollouts_per_reference}};
+  return {{"format", "hygipo-problem"},
+          {"version", 1},
+          {"state_dim", p.nominal->state_dim()},
+          {"input_dim", p.nominal->input_dim()},
+          {"layers", p.policy->layers()},
+          {"reference_inputs", p.policy->reference_inputs()},
+          {"task", task},
+          {"learner", learner_settings_to_json(p.learner)},
+          {"trial", trial},
+          {"seed", p.seed},
+          {"trials", p.trials},
+          {"state_names", names_or_default(p.state_names, p.nominal->state_dim(), "x")},
+          {"input_names", names_or_default(p.input_names, p.nominal->input_dim(), "u")},
+          {"step_seconds", p.step_seconds},
+          {"description", p.description}};
+}
+
+json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
+  const auto t_start = std::chrono::steady_clock::now();
+  p_in.validate();
+  UserProblem p = p_in;
+  p.learner.threads = p.trial.threads;
+  const json record = problem_record(p);
+  const std::vector<std::string> states = record["state_names"], inputs = record["input_names"];
+  const fs::path dir = o.out_dir;
+  if (dir.empty()) throw InputError("train_system: an output directory is required");
+  const fs::path problem_file = dir / "problem.json";
+  if (o.resume) {
+    if (!fs::exists(problem_file))
+      throw InputError("resume " + dir.string() + ": no problem.json there (not a train_system run)");
+    const json old = read_json_file(problem_file.string(), "problem record");
+    const auto diff = differing_keys(old, record);
+    if (!diff.empty()) {
+      std::string keys;
+      for (const auto& k : diff) keys += (keys.empty() ? "" : ", ") + k;
+      throw InputError("resume " + dir.string() + ": the problem differs from the recorded one in " +
+                       keys + "; resume with the same definition or start a new run");
+    }
+  } else {
+    std::error_code ec;
+    if (fs::exists(dir, ec) && !(fs::is_directory(dir, ec) && fs::is_empty(dir, ec)))
+      throw InputError("output directory " + dir.string() +
+                       " exists and is not empty; choose a new one, or pass resume=True to continue it");
+    fs::create_directories(dir);
+    write_text_file_atomic(problem_file.string(), record.dump(2) + "\n");
+  }
+  set_blas_threads(p.trial.threads);
+
+  std::vector<TrialState> done;
+  for (int trial = 0; trial < p.trials; ++trial) {
+    const fs::path tdir = dir / ("trial_" + std::to_string(trial));
+    fs::create_directories(tdir);
+    const fs::path ckpt = tdir / "checkpoint.json";
+    TrialState s;
+    if (fs::exists(ckpt)) {
+      s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
+      check_checkpoint_fits(s, p, trial, ckpt);
+    } else {
+      s = initial_trial_state(trial, p.seed + static_cast<std::uint64_t>(trial), *p.policy,
+                              *p.test_references, p.trial.test_references, p.learner.trust_region);
+    }
+    if (!s.finished()) {
+      TrialRunner runner(p.nominal, p.policy, p.real, p.task, p.training_references, p.learner,
+                         p.trial);
+      runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
+        if (st.finished())
+          write_text_file_atomic((tdir / "test_trajectories.csv").string(),
+                                 io::test_trajectories_csv(tests, *p.policy, st.theta,
+                                                           p.step_seconds, 15, states, inputs));
+        write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
+        write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
+        const IterationMetrics& m = st.history.back();
+        if (!o.quiet) {
+          std::ostringstream line;
+          line << "[trial " << trial + 1 << "/" << p.trials << "] update " << m.update << "/"
+               << p.trial.updates << "  samples " << m.samples << "  test distance "
+               << m.terminal_mean << " ± " << m.terminal_std << "  test cost " << m.test_cost;
+          if (m.update > 0) line << "  [" << io::describe_update(m) << "]";
+          std::cout << line.str() << std::endl;
+        }
+        if (o.on_evaluation) o.on_evaluation(st);
+      });
+    }
+    if (!s.stop_message().empty() && !o.quiet)
+      std::cerr << "hygipo: trial " << trial << ": " << s.stop_message() << "\n";
+    write_policy_file((tdir / "final_policy.json").string(), *p.policy, s.theta);
+    write_text_file_atomic((tdir / "test_references.csv").string(), references_csv(s.test_references));
+    done.push_back(std::move(s));
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  json summary = io::summary_json(done, p.trial, wall);
+  write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");
+  return summary;
+}
+
+}  // namespace hygipo::app
