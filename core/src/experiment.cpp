@@ -1,5 +1,7 @@
 #include "hygipo/experiment.hpp"
 
+#include "parallel.hpp"
+
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -90,10 +92,13 @@ std::vector<Trajectory> TrialRunner::rollouts(const Vector& theta, const std::ve
                                               std::uint64_t seed_base) const {
   std::vector<Trajectory> out(refs.size());
   const int threads = real_->concurrent_rollouts() ? trial_.threads : 1;
-#pragma omp parallel for num_threads(threads) schedule(dynamic)
-  for (int i = 0; i < static_cast<int>(refs.size()); ++i)
-    out[i] = real_->rollout_seeded(*policy_, theta, task_.initial_state, refs[i], task_.horizon,
-                                   mix(seed_base ^ static_cast<std::uint64_t>(i)));
+  detail::parallel_for(
+      threads, static_cast<int>(refs.size()),
+      [&](int i) {
+        out[i] = real_->rollout_seeded(*policy_, theta, task_.initial_state, refs[i], task_.horizon,
+                                       mix(seed_base ^ static_cast<std::uint64_t>(i)));
+      },
+      /*dynamic_schedule=*/true);
   return out;
 }
 

@@ -1,5 +1,7 @@
 #include "update_stages.hpp"
 
+#include "parallel.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -13,18 +15,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-/// f(0 … n−1) on `threads` OpenMP threads (static schedule). With one thread no parallel region
-/// is opened: libgomp allocates a team for every region of one thread.
-template <class F>
-void parallel_for(int threads, int n, F&& f) {
-  if (threads <= 1) {
-    for (int i = 0; i < n; ++i) f(i);
-    return;
-  }
-#pragma omp parallel for num_threads(threads) schedule(static)
-  for (int i = 0; i < n; ++i) f(i);
 }
 
 PolicyScratch make_scratch(const Policy& policy) {

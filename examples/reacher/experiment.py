@@ -1,0 +1,66 @@
+"""HyGIPO on Reacher-v5 versus real episodes: Gymnasium's return and the final fingertip
+distance of the test episodes at every evaluation point, over several seeds.
+
+    .venv/bin/python examples/reacher/experiment.py --out docs/data/reacher/hygipo --seeds 0,1,2
+
+Training episodes are the samples (4 per update); every evaluation flies `--test-count`
+further episodes to the trial's fixed test targets, which are not counted as samples (the
+paper's protocol). Writes OUT/seed_<s>/ (the run directory) and OUT/results.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import reacher  # noqa: E402
+
+
+def per_evaluation_returns(episodes, updates, batch_size, test_count):
+    """Mean Gymnasium return of each evaluation's test episodes, from the rollout order
+    (evaluation 0, then per update: its batch, then its evaluation)."""
+    out, i = [], 0
+    for u in range(updates + 1):
+        if u > 0:
+            i += batch_size
+        out.append(float(np.mean([e["return"] for e in episodes[i:i + test_count]])))
+        i += test_count
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--updates", type=int, default=50)
+    ap.add_argument("--test-count", type=int, default=50)
+    ap.add_argument("--gear", type=float, default=180.0)
+    ap.add_argument("--armature", type=float, default=1.0)
+    a = ap.parse_args()
+    results = {"command": " ".join(sys.argv), "gear": a.gear, "armature": a.armature,
+               "updates": a.updates, "batch_size": 4, "test_count": a.test_count, "seeds": {}}
+    for s in [int(v) for v in a.seeds.split(",")]:
+        t0 = time.time()
+        r = reacher.train(os.path.join(a.out, f"seed_{s}"), updates=a.updates, seed=s,
+                          test_count=a.test_count, gear=a.gear, armature=a.armature, quiet=True)
+        ev = r["summary"]["evaluations"]
+        results["seeds"][str(s)] = {
+            "episodes": [e["samples"] for e in ev],
+            "terminal_distance": [e["terminal_distance"]["mean"] for e in ev],
+            "return": per_evaluation_returns(r["episodes"], len(ev) - 1, 4, a.test_count),
+            "wall_seconds": time.time() - t0}
+        print(f"seed {s}: distance {ev[0]['terminal_distance']['mean']:.4f} -> "
+              f"{ev[-1]['terminal_distance']['mean']:.4f} m, return "
+              f"{results['seeds'][str(s)]['return'][0]:.2f} -> {results['seeds'][str(s)]['return'][-1]:.2f}",
+              flush=True)
+    with open(os.path.join(a.out, "results.json"), "w") as f:
+        json.dump(results, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

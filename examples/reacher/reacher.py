@@ -1,0 +1,164 @@
+"""Worked example (docs/your_system.md): Gymnasium's MuJoCo Reacher-v5 as the real system, a
+2-link planar arm written in CasADi from textbook rigid-body equations as the nominal model.
+
+State seen by the learner (n = 8): x = [q0, q1, q̇0, q̇1, tip_x, tip_y, a0_prev, a1_prev] —
+joint angles [rad], joint rates [rad/s], the fingertip position [m] in the arm's plane (world
+x, y) and the last applied action (clamped to [−1, 1], MuJoCo's data.ctrl). The fingertip and
+the action are part of the state so that the task's cost (x − x_ref)ᵀQ(x − x_ref) can weigh
+what Gymnasium's reward weighs, the distance to the target and |a|²: a reference is
+[0, 0, 0, 0, target_x, target_y, 0, 0]. Input (m = 2): the action a (Gymnasium clips it to
+[−1, 1]; the model clamps it the same way).
+
+Nominal model (what a user writes from the XML's geometry and a textbook): two uniform rods
+(lengths 0.1 and 0.11 m, masses from the geoms' density), the fingertip's point mass, joint
+torque τ = gear·a, M(q) q̈ + c(q, q̇) = τ − damping·q̇, integrated with RK4 at the env's
+0.01 s, two substeps per control step (0.02 s). MuJoCo's model has joint damping
+1 N·m·s/rad, a rotor inertia ("armature") of 1 kg·m² per joint, gear 200 and a joint limit of
+±3 rad on the elbow. The example's default nominal model has no damping, no joint limit and
+an inexact gear (180); it keeps the rotor inertia, because without it the model is not a
+model of this arm at all: the links' own inertia (~1e-4 kg·m²) is 10⁴ times smaller, and the
+one-step prediction of the literal no-armature model along a measured episode grows to
+~1e159 (measured; `nominal_model(gear=200, armature=0)`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import hygipo
+
+L0, L1 = 0.1, 0.11            # link lengths [m]: joint0 → joint1, joint1 → fingertip
+ROD_MASS = 0.0356             # each link's mass [kg] (capsule geoms, density 1000)
+TIP_MASS = 0.0042             # fingertip sphere [kg]
+DT_SIM, SUBSTEPS = 0.01, 2    # env timestep and frame skip: one control step is 0.02 s
+HORIZON = 50                  # Reacher-v5 episode length
+TARGET_RADIUS = 0.2           # Gymnasium samples targets uniformly in the disc |g| < 0.2
+
+
+def arm_dynamics(cs, gear: float, armature: float, damping: float):
+    """CasADi Function (x, a) → x_next of the nominal arm (see module doc)."""
+    x, a = cs.SX.sym("x", 8), cs.SX.sym("a", 2)
+    a_c = cs.fmin(cs.fmax(a, -1.0), 1.0)
+
+    def accel(q, qd):
+        # Rod k: mass m, COM at l/2, I_c = m l²/12; the tip mass sits at the end of link 1.
+        m0, m1, mt = ROD_MASS, ROD_MASS, TIP_MASS
+        I0, I1 = m0 * L0**2 / 12, m1 * L0**2 / 12
+        c1 = cs.cos(q[1])
+        s1 = cs.sin(q[1])
+        # Link 1 with the tip: mass m1 + mt, first moment about joint1 m1·L0/2 + mt·L1,
+        # inertia about joint1 I1 + m1 (L0/2)² + mt L1² (link 1's rod is 0.1 m long, the tip at 0.11).
+        M1 = m1 + mt
+        S1 = m1 * L0 / 2 + mt * L1
+        J1 = I1 + m1 * (L0 / 2) ** 2 + mt * L1**2
+        J0 = I0 + m0 * (L0 / 2) ** 2
+        M11 = J0 + J1 + M1 * L0**2 + 2 * S1 * L0 * c1 + armature
+        M12 = J1 + S1 * L0 * c1
+        M22 = J1 + armature
+        h = S1 * L0 * s1
+        tau = gear * a_c - damping * qd
+        rhs0 = tau[0] + h * (2 * qd[0] * qd[1] + qd[1] ** 2)
+        rhs1 = tau[1] - h * qd[0] ** 2
+        det = M11 * M22 - M12 * M12
+        return cs.vertcat((M22 * rhs0 - M12 * rhs1) / det, (M11 * rhs1 - M12 * rhs0) / det)
+
+    def f(z):  # z = [q, q̇]
+        return cs.vertcat(z[2:4], accel(z[0:2], z[2:4]))
+
+    z = x[0:4]
+    for _ in range(SUBSTEPS):
+        k1 = f(z)
+        k2 = f(z + DT_SIM / 2 * k1)
+        k3 = f(z + DT_SIM / 2 * k2)
+        k4 = f(z + DT_SIM * k3)
+        z = z + DT_SIM / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    tip = cs.vertcat(L0 * cs.cos(z[0]) + L1 * cs.cos(z[0] + z[1]),
+                     L0 * cs.sin(z[0]) + L1 * cs.sin(z[0] + z[1]))
+    return cs.Function("reacher_arm", [x, a], [cs.vertcat(z, tip, a_c)])
+
+
+def nominal_model(gear: float = 180.0, armature: float = 1.0, damping: float = 0.0, build_dir=None):
+    import casadi as cs
+    return hygipo.casadi_model(arm_dynamics(cs, gear, armature, damping), name="reacher_arm",
+                               build_dir=build_dir)
+
+
+def arm_state(env) -> np.ndarray:
+    """The learner's state from MuJoCo's data (qpos[0:2], qvel[0:2], fingertip x, y, ctrl)."""
+    d = env.unwrapped.data
+    tip = env.unwrapped.get_body_com("fingertip")
+    a = np.clip(d.ctrl[0:2], -1.0, 1.0)
+    return np.array([d.qpos[0], d.qpos[1], d.qvel[0], d.qvel[1], tip[0], tip[1], a[0], a[1]])
+
+
+def reset_to_target(env, x0, ref, seed):
+    """Gymnasium's own reset (random joint start, small random rates), then the target from ref."""
+    env.reset(seed=seed)
+    u = env.unwrapped
+    qpos, qvel = u.data.qpos.copy(), u.data.qvel.copy()
+    qpos[2:4] = ref[4:6]
+    qvel[2:4] = 0.0
+    u.set_state(qpos, qvel)
+    u.data.ctrl[:] = 0.0
+
+
+def sample_target(seed: int) -> np.ndarray:
+    """A reference [0, 0, 0, 0, g_x, g_y, 0, 0] with g uniform in the disc of radius 0.2 (as Gymnasium)."""
+    rng = np.random.default_rng(seed)
+    while True:
+        g = rng.uniform(-TARGET_RADIUS, TARGET_RADIUS, 2)
+        if np.linalg.norm(g) < TARGET_RADIUS:
+            return np.array([0.0, 0.0, 0.0, 0.0, g[0], g[1], 0.0, 0.0])
+
+
+def reacher_system():
+    import gymnasium as gym
+    env = gym.make("Reacher-v5")
+    return hygipo.GymnasiumSystem(env, arm_state, 8, 2, reset=reset_to_target)
+
+
+def task(running_action_weight: float = 0.05) -> hygipo.Task:
+    # Running cost on the fingertip distance² and |a|² (Gymnasium's reward is −distance −
+    # |a|²); the terminal weight asks to be at the target at the end, and the terminal distance
+    # is measured over the components it weighs (the fingertip). Start: the arm stretched along
+    # x at rest (the centre of Gymnasium's start distribution).
+    return hygipo.Task(horizon=HORIZON, initial_state=[0, 0, 0, 0, L0 + L1, 0, 0, 0],
+                       running_weight=[0, 0, 0, 0, 1.0, 1.0, running_action_weight, running_action_weight],
+                       terminal_weight=[0, 0, 0, 0, 10.0, 10.0, 0, 0],
+                       training_references=sample_target)
+
+
+def policy(hidden=(32, 32)):
+    return hygipo.mlp_policy(8, 2, hidden, reference_inputs=[4, 5])
+
+
+def train(out: str, *, updates: int = 50, batch_size: int = 4, seed: int = 0, trials: int = 1,
+          test_count: int = 20, gear: float = 180.0, armature: float = 1.0, damping: float = 0.0,
+          learner=None, quiet: bool = False, resume: bool = False):
+    system = reacher_system()
+    result = hygipo.train_system(
+        nominal_model(gear, armature, damping), policy(), system, task(), out,
+        learner=learner or {}, updates=updates, batch_size=batch_size, test_count=test_count,
+        seed=seed, trials=trials, threads=1, step_seconds=DT_SIM * SUBSTEPS,
+        state_names=["q0", "q1", "qd0", "qd1", "tip_x", "tip_y", "a0_prev", "a1_prev"],
+        input_names=["a0", "a1"],
+        description={"example": "reacher", "gear": gear, "armature": armature, "damping": damping},
+        quiet=quiet, resume=resume)
+    result["episodes"] = system.episodes
+    return result
+
+
+if __name__ == "__main__":
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--updates", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--gear", type=float, default=180.0)
+    ap.add_argument("--armature", type=float, default=1.0)
+    ap.add_argument("--damping", type=float, default=0.0)
+    ap.add_argument("--resume", action="store_true")
+    a = ap.parse_args()
+    r = train(a.out, updates=a.updates, seed=a.seed, trials=a.trials, gear=a.gear,
+              armature=a.armature, damping=a.damping, resume=a.resume)
+    print("final fingertip distance", r["summary"]["final_terminal_distance"])
