@@ -116,19 +116,37 @@ def reacher_system():
     return hygipo.GymnasiumSystem(env, arm_state, 8, 2, reset=reset_to_target)
 
 
-def task(running_action_weight: float = 0.05) -> hygipo.Task:
+def target_spread() -> list[np.ndarray]:
+    """The disc's centre and 8 points on each of the rings of radius 0.1 and 0.18."""
+    refs = [np.zeros(8)]
+    for radius in (0.1, 0.18):
+        for k in range(8):
+            g = radius * np.array([np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)])
+            refs.append(np.array([0, 0, 0, 0, g[0], g[1], 0, 0.0]))
+    return refs
+
+
+def task(running_tip_weight: float = 10.0, running_action_weight: float = 1.0) -> hygipo.Task:
     # Running cost on the fingertip distance² and |a|² (Gymnasium's reward is −distance −
-    # |a|²); the terminal weight asks to be at the target at the end, and the terminal distance
+    # |a|²; the weight 10 on distance² has the slope of −distance at 5 cm); the terminal weight asks to be at the target at the end, and the terminal distance
     # is measured over the components it weighs (the fingertip). Start: the arm stretched along
     # x at rest (the centre of Gymnasium's start distribution).
     return hygipo.Task(horizon=HORIZON, initial_state=[0, 0, 0, 0, L0 + L1, 0, 0, 0],
-                       running_weight=[0, 0, 0, 0, 1.0, 1.0, running_action_weight, running_action_weight],
+                       running_weight=[0, 0, 0, 0, running_tip_weight, running_tip_weight,
+                                       running_action_weight, running_action_weight],
                        terminal_weight=[0, 0, 0, 0, 10.0, 10.0, 0, 0],
-                       training_references=sample_target)
+                       training_references=sample_target, reference_spread=target_spread())
 
 
 def policy(hidden=(32, 32)):
     return hygipo.mlp_policy(8, 2, hidden, reference_inputs=[4, 5])
+
+
+# Learner settings chosen on tuning seed 100 (never a reported seed): the episode's start is
+# random (Gymnasium's reset), so the update keeps each rollout's measured start
+# (start_correction false); 4 targets per batch, so the function-space damping over the spread
+# of targets is on; weaker step damping than the quadcopter's.
+LEARNER = {"start_correction": False, "output_regularization": 0.1, "step_regularization": 0.1}
 
 
 def train(out: str, *, updates: int = 50, batch_size: int = 4, seed: int = 0, trials: int = 1,
@@ -137,7 +155,7 @@ def train(out: str, *, updates: int = 50, batch_size: int = 4, seed: int = 0, tr
     system = reacher_system()
     result = hygipo.train_system(
         nominal_model(gear, armature, damping), policy(), system, task(), out,
-        learner=learner or {}, updates=updates, batch_size=batch_size, test_count=test_count,
+        learner=LEARNER if learner is None else learner, updates=updates, batch_size=batch_size, test_count=test_count,
         seed=seed, trials=trials, threads=1, step_seconds=DT_SIM * SUBSTEPS,
         state_names=["q0", "q1", "qd0", "qd1", "tip_x", "tip_y", "a0_prev", "a1_prev"],
         input_names=["a0", "a1"],

@@ -209,7 +209,7 @@ def _real_system(real, n: int, m: int):
 # ---------------------------------------------------------------------------------------------
 # Task and policy
 
-def _sampler(spec, n: int, what: str):
+def _sampler(spec, n: int, what: str, spread=None):
     if spec is None:
         return None
     if isinstance(spec, _core.ReferenceSampler):
@@ -220,7 +220,11 @@ def _sampler(spec, n: int, what: str):
             raise InputError(f"{what}: a box (lower, upper) needs two arrays of {n} entries")
         return _core.BoxReferenceSampler(lo, hi)
     if callable(spec):
-        return _core.PythonReferenceSampler(n, lambda seed: np.asarray(spec(int(seed)), dtype=np.float64))
+        points = [np.asarray(p, dtype=np.float64) for p in (spread or [])]
+        if any(p.shape != (n,) for p in points):
+            raise InputError(f"task.reference_spread: every reference needs {n} entries")
+        return _core.PythonReferenceSampler(
+            n, lambda seed: np.asarray(spec(int(seed)), dtype=np.float64), points)
     raise InputError(f"{what}: expected a (lower, upper) box, a function of a seed, or a sampler")
 
 
@@ -242,6 +246,7 @@ class Task:
     state_upper: Sequence[float] | None = None
     input_lower: Sequence[float] | None = None
     input_upper: Sequence[float] | None = None
+    reference_spread: Sequence[Sequence[float]] | None = None
 
 
 def mlp_policy(state_dim: int, input_dim: int, hidden: Sequence[int] = (32, 32),
@@ -279,7 +284,8 @@ def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
     n, m = nominal.state_dim, nominal.input_dim
     if not isinstance(policy, MlpPolicy):
         raise InputError("train_system: policy must be an MlpPolicy (hygipo.mlp_policy(...))")
-    train_refs = _sampler(task.training_references, n, "task.training_references")
+    train_refs = _sampler(task.training_references, n, "task.training_references",
+                          task.reference_spread)
     if train_refs is None:
         raise InputError("task.training_references is required")
     test_refs = _sampler(task.test_references, n, "task.test_references") or train_refs
