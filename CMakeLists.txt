@@ -51,7 +51,7 @@ target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK
 # run outputs, and the external-process transport (a real system behind a pipe).
 add_library(hygipo_io io/src/io.cpp io/src/settings_json.cpp io/src/policy_file.cpp
   io/src/run_output.cpp io/src/run_summary.cpp io/src/external_system.cpp
-  io/src/generated_model.cpp)
+  io/src/generated_model.cpp io/src/qp_export.cpp)
 target_include_directories(hygipo_io PUBLIC io/include)
 target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json PRIVATE ${CMAKE_DL_LIBS})
 set_target_properties(hygipo_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -81,7 +81,8 @@ option(HYGIPO_BUILD_PYTHON "Build the Python module hygipo._core" ON)
 if(HYGIPO_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp python/src/user_bindings.cpp)
+  pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp python/src/user_bindings.cpp
+  python/src/qp_bindings.cpp)
   target_link_libraries(_core PRIVATE hygipo_tool)
   set_target_properties(_core PROPERTIES LIBRARY_OUTPUT_DIRECTORY
     "${CMAKE_CURRENT_SOURCE_DIR}/python/hygipo")

@@ -82,7 +82,8 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
   // H is factored once; every radius tried below reuses the factor.
   t0 = Clock::now();
   ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
-  rec.qp_solve_seconds += seconds_since(t0);
+  const double setup_seconds = seconds_since(t0);
+  rec.qp_solve_seconds += setup_seconds;
   rec.measured_cost = ws.quadratic.c0;
   // The check's own value at θ̂ = 0. It equals q(0) when the measured start is the task's; with
   // a scattered start it differs by the O(|x̂0|²) terms that the linear start correction drops,
@@ -105,7 +106,11 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     ws.ub.setConstant(a.radius);
     ws.qp.solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp, ws.qp_result);
     const QpResult& qr = ws.qp_result;
-    rec.qp_solve_seconds += seconds_since(t0);
+    const double solve_seconds = seconds_since(t0);
+    rec.qp_solve_seconds += solve_seconds;
+    if (qp_observer_)
+      qp_observer_(QpSnapshot{ws.qp_hessian, ws.quadratic.g, ws.quadratic.blocks, ws.lb, ws.ub, qr,
+                              setup_seconds, solve_seconds, attempt});
     a.qp_status = qr.status;
     a.qp_iterations = qr.iterations;
     a.qp_active_rows = qr.active_rows;

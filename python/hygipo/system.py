@@ -272,14 +272,16 @@ def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
                  input_names: Sequence[str] = (), step_seconds: float = 1.0,
                  description: Mapping[str, Any] | None = None, resume: bool = False,
                  quiet: bool = True, plots: bool = False,
-                 on_evaluation: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:
+                 on_evaluation: Callable[[int, int, float], None] | None = None,
+                 export_qp: str | None = None) -> dict[str, Any]:
     """Trains ``policy`` on ``real`` with the nominal model ``nominal`` (see the module doc).
 
     ``learner``: LearnerSettings as in docs/formats.md, e.g. ``{"trust_region":
     {"initial_radius": 0.05}, "step_regularization": 1.0}``. ``out`` is a new (or empty)
     directory, or an existing run with ``resume=True`` (the problem must be the same; a
     difference is refused naming the keys). Returns ``{"out", "summary", "metrics",
-    "final_policies"}``.
+    "final_policies"}``. ``export_qp``: a directory that receives every update QP
+    (bench/peer_qp.py solves them with other solvers).
     """
     n, m = nominal.state_dim, nominal.input_dim
     if not isinstance(policy, MlpPolicy):
@@ -304,7 +306,8 @@ def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
         max_consecutive_failures=int(max_consecutive_failures), seed=int(seed), trials=int(trials),
         threads=int(threads), state_names=list(state_names), input_names=list(input_names),
         step_seconds=float(step_seconds), description_json=json.dumps(dict(description or {})),
-        out=str(out), resume=bool(resume), quiet=bool(quiet), on_evaluation=on_evaluation)
+        out=str(out), resume=bool(resume), quiet=bool(quiet), on_evaluation=on_evaluation,
+        export_qp=str(export_qp or ""))
     summary = json.loads(result["summary_json"])
     if plots:
         from . import _plot_run

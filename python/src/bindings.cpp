@@ -241,6 +241,7 @@ int train_entry(const std::string& config_path, const std::string& out_dir,
 }  // namespace
 
 void register_user_api(py::module_& m);  // user_bindings.cpp
+void register_qp_api(py::module_& m);    // qp_bindings.cpp
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "hygipo C++ core: simulators, policy, test protocol, trainer";
@@ -286,4 +287,5 @@ PYBIND11_MODULE(_core, m) {
         py::arg("overrides") = std::vector<std::string>{}, py::arg("quiet") = true,
         py::arg("no_plots") = true, "The CLI's `hygipo train` (same code path).");
   register_user_api(m);
+  register_qp_api(m);
 }

@@ -181,7 +181,8 @@ py::dict train_system(std::shared_ptr<const NominalModel> nominal,
                       int threads, std::vector<std::string> state_names,
                       std::vector<std::string> input_names, double step_seconds,
                       const std::string& description_json, const std::string& out, bool resume,
-                      bool quiet, std::function<void(int, int, double)> on_evaluation) {
+                      bool quiet, std::function<void(int, int, double)> on_evaluation,
+                      const std::string& export_qp) {
   app::UserProblem p;
   p.nominal = std::move(nominal);
   p.policy = std::move(policy);
@@ -218,6 +219,7 @@ py::dict train_system(std::shared_ptr<const NominalModel> nominal,
   o.out_dir = out;
   o.resume = resume;
   o.quiet = quiet;
+  o.export_qp_dir = export_qp;
   if (on_evaluation)
     o.on_evaluation = [&](const TrialState& s) {
       const IterationMetrics& mm = s.history.back();
@@ -337,6 +339,6 @@ void register_user_api(py::module_& m) {
         py::arg("threads") = 2, py::arg("state_names") = std::vector<std::string>{},
         py::arg("input_names") = std::vector<std::string>{}, py::arg("step_seconds") = 1.0,
         py::arg("description_json") = "{}", py::arg("out"), py::arg("resume") = false,
-        py::arg("quiet") = true, py::arg("on_evaluation") = nullptr,
+        py::arg("quiet") = true, py::arg("on_evaluation") = nullptr, py::arg("export_qp") = "",
         "Trains an MLP policy on a user-defined system (hygipo.train_system).");
 }

@@ -11,6 +11,7 @@
 #include "hygipo/blas.hpp"
 #include "hygipo/io.hpp"
 #include "hygipo/policy_file.hpp"
+#include "hygipo/qp_export.hpp"
 #include "hygipo/run_output.hpp"
 #include "hygipo/run_summary.hpp"
 #include "hygipo/settings_json.hpp"
@@ -97,6 +98,17 @@ void check_checkpoint_fits(const TrialState& s, const UserProblem& p, int trial,
 }
 
 }  // namespace
+
+QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state) {
+  return [dir, trial, &state](const QpSnapshot& snap) {
+    // The update being computed is the one after the completed ones.
+    const int update = state.completed_updates + 1;
+    const std::string name = "trial_" + std::to_string(trial) + "_update_" +
+                             std::to_string(update) + "_attempt_" + std::to_string(snap.attempt);
+    io::write_qp_snapshot((fs::path(dir) / name).string(), snap,
+                          {{"trial", trial}, {"update", update}});
+  };
+}
 
 void UserProblem::validate() const {
   if (!nominal) throw InputError("problem: no nominal model");
@@ -202,6 +214,7 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
     if (!s.finished()) {
       TrialRunner runner(p.nominal, p.policy, p.real, p.task, p.training_references, p.learner,
                          p.trial);
+      if (!o.export_qp_dir.empty()) runner.set_qp_observer(qp_exporter(o.export_qp_dir, trial, s));
       runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
         if (st.finished())
           write_text_file_atomic((tdir / "test_trajectories.csv").string(),

@@ -91,6 +91,9 @@ class TrialRunner {
   std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs,
                                    std::uint64_t seed_base = 0) const;
 
+  /// Forwards to the learner: called after every QP solve of this runner's updates.
+  void set_qp_observer(QpObserver observer) { learner_.set_qp_observer(std::move(observer)); }
+
   /// Seed bases of a trial's rollouts: training batch of update u (kind 0) and test evaluation
   /// after u updates (kind 1). Derived from the trial seed only, so resumed runs draw the same.
   static std::uint64_t rollout_seed_base(std::uint64_t trial_seed, int update, int kind);

@@ -14,6 +14,7 @@
 // The TrustRegion is the only writer of δ (hygipo/trust_region.hpp, docs/algorithm.md).
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -61,6 +62,21 @@ namespace detail {
 struct UpdateWorkspace;  // core/src/update_stages.hpp
 }
 
+/// One QP as the learner solved it (views into the workspace, valid during the observer call):
+/// min ½ zᵀ H z + gᵀ z  s.t.  lower ≤ z ≤ upper,  lo ≤ C z ≤ hi for every row block.
+struct QpSnapshot {
+  const Matrix& hessian;
+  const Vector& gradient;
+  const std::vector<RowBlock>& rows;
+  const Vector& lower;
+  const Vector& upper;
+  const QpResult& result;
+  double setup_seconds;  ///< factorization of H (shared by the attempts of one update)
+  double solve_seconds;  ///< this attempt's solve
+  int attempt;           ///< 0 for the first radius of an update
+};
+using QpObserver = std::function<void(const QpSnapshot&)>;
+
 class Learner {
  public:
   /// Creates the workspace for batches of up to `max_batch_size` rollouts (a larger batch grows
@@ -75,6 +91,9 @@ class Learner {
   void update(const std::vector<Trajectory>& batch, Vector& theta, UpdateSummary& out);
   UpdateSummary update(const std::vector<Trajectory>& batch, Vector& theta);
 
+  /// Called after every QP solve (e.g. `hygipo train --export-qp`); empty: none.
+  void set_qp_observer(QpObserver observer) { qp_observer_ = std::move(observer); }
+
   TrustRegion& trust_region() { return trust_region_; }
   const TrustRegion& trust_region() const { return trust_region_; }
   const UpdateProblem& problem() const { return problem_; }
@@ -84,6 +103,7 @@ class Learner {
   Linearizer linearizer_;
   TrustRegion trust_region_;
   std::unique_ptr<detail::UpdateWorkspace> ws_;
+  QpObserver qp_observer_;
 };
 
 }  // namespace hygipo

@@ -44,9 +44,16 @@ struct UserRunOptions {
   std::string out_dir;
   bool resume = false;  ///< continue the run in out_dir (its problem.json must match)
   bool quiet = true;
+  /// Non-empty: every update QP is written there (io/include/hygipo/qp_export.hpp), one
+  /// directory per attempt, trial_<t>_update_<u>_attempt_<a>.
+  std::string export_qp_dir;
   /// Called after each evaluation point (after the checkpoint is written).
   std::function<void(const TrialState&)> on_evaluation;
 };
+
+/// An observer that writes every QP of trial `trial` under `dir`, named by the update being
+/// computed (state.completed_updates + 1) and the attempt; `state` must outlive the observer.
+QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state);
 
 /// Runs (or continues) every trial and returns summary.json's content. Files: problem.json,
 /// trial_<t>/{checkpoint.json, metrics.csv, final_policy.json, test_references.csv,
