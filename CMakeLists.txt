@@ -62,7 +62,7 @@ target_link_libraries(hygipo_quadcopter PUBLIC hygipo_io)
 set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # The tool's commands as a library: the CLI (apps/main.cpp) and the Python module run the same code.
-add_library(hygipo_tool tool/src/train.cpp tool/src/export.cpp tool/src/serve.cpp)
+add_library(hygipo_tool tool/src/train.cpp tool/src/run_dir.cpp tool/src/export.cpp tool/src/serve.cpp)
 target_include_directories(hygipo_tool PUBLIC tool/include)
 target_link_libraries(hygipo_tool PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(hygipo_tool PRIVATE
@@ -92,7 +92,7 @@ if(HYGIPO_BUILD_TESTS)
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
     tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp tests/test_formats.cpp
-    tests/test_input_json.cpp tests/test_input_policy.cpp)
+    tests/test_input_json.cpp tests/test_input_policy.cpp tests/test_run_dir.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_tool proxsuite::proxsuite GTest::gtest_main)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"

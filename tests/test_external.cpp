@@ -115,6 +115,25 @@ TEST_F(ExternalTest, PersistentFailureStopsCleanlyAndResumes) {
   EXPECT_EQ(WEXITSTATUS(rc), 0) << slurp(dir / "resume.err");
 }
 
+// The served system clamps commands at its config's controller.command_limit; the learner's
+// model f_A at the learner's. With different limits every command between them would enter the
+// learner with a wrong ∂f/∂u (issue 10 #18): the request carries the learner's limit and
+// `serve` refuses to fly; the trial stops with the reason in the log.
+TEST_F(ExternalTest, ServedSystemThatClampsElsewhereRefusesToFly) {
+  const fs::path served = dir / "served_limit_1.json";
+  std::ofstream(served) << R"({"controller": {"command_limit": 1.0}})";
+  const std::string command = "[\"" + bin + "\",\"serve\",\"--config\",\"" + served.string() + "\"]";
+  const TrainResult r = train("l", command, "--set experiment.max_consecutive_failures=1");
+  EXPECT_NE(r.err.find("controller.command_limit 2.0 differs from this system's 1.0"),
+            std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("stopped after 1 consecutive"), std::string::npos) << r.err;
+  // The same limit on both sides flies.
+  std::ofstream(served, std::ios::trunc) << R"({"controller": {"command_limit": 2.0}})";
+  const TrainResult ok = train("l2", command);
+  EXPECT_EQ(ok.rc, 0) << ok.err;
+  EXPECT_EQ(ok.err.find("not used"), std::string::npos) << ok.err;
+}
+
 TEST_F(ExternalTest, MissingCommandIsAConfigError) {
   const TrainResult r = train("m", "", "--set real.system='\"external\"'");
   EXPECT_EQ(r.rc, 2);

@@ -109,6 +109,31 @@ TEST(HardwareSim, StartScatterMissesTheRequestedHover) {
   EXPECT_LT(miss, 0.2);
 }
 
+// The simulator's onboard controller clamps commands where the learner's model f_A does (both
+// use the nominal controller.command_limit), and it reports the commands the policy sent —
+// what f_A clamps in the learner's model. Checked with commands well beyond the limit, for the
+// default limit and another one (issue 10 #18).
+TEST(HardwareSim, ClampsCommandsWhereTheNominalModelDoes) {
+  for (const double limit : {2.0, 0.7}) {
+    BenchmarkConfig cfg;
+    cfg.command_substeps = 4;
+    cfg.task.horizon = 60;
+    cfg.task.start_position = {0, 0, 0.5};
+    cfg.real_mass_scale = cfg.real_inertia_scale = 1.0;
+    cfg.nominal.controller.command_limit = limit;
+    const Benchmark b = make_benchmark(cfg);
+    Rng rng(5, 0);
+    const Vector theta = b.policy->initial_parameters(rng) * 25.0;  // saturating commands
+    const Vector ref = waypoint_reference({0.5, 0.7, 0.9});
+    const HardwareLikeSystem hw(cfg.nominal, everything_off());
+    const Trajectory a = hw.rollout_seeded(*b.policy, theta, b.task.initial_state, ref, 60, 1);
+    const Trajectory m = ModelRealSystem(b.real_model).rollout(*b.policy, theta, b.task.initial_state, ref, 60);
+    ASSERT_GT(a.inputs.lpNorm<Eigen::Infinity>(), 1.5 * limit) << "the test needs saturated commands";
+    EXPECT_LT((a.states - m.states).lpNorm<Eigen::Infinity>(), 1e-12) << limit;
+    EXPECT_LT((a.inputs - m.inputs).lpNorm<Eigen::Infinity>(), 1e-12) << limit;
+  }
+}
+
 TEST(HardwareSim, BadSettingsAreNamed) {
   HardwareSimSettings set;
   set.controller_period = 0.0015;  // not a multiple of 1 ms

@@ -89,6 +89,37 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   fs::remove_all(base);
 }
 
+// A kill between a trial's last checkpoint rename and its metrics.csv write leaves metrics.csv
+// a row short (issue 10 #15): --resume rebuilds it from the checkpoint's history.
+TEST(QuadLearning, ResumeRebuildsMetricsCsvFromTheCheckpoint) {
+  const fs::path base = fs::temp_directory_path() / ("hygipo_metrics_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const fs::path cfg = base / "cfg.json";
+  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 2, "test_waypoints": 2, "batch_size": 4}})";
+  const std::string common = "--config " + cfg.string() + " --threads 1 --no-plots --quiet --seed 3";
+  ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
+  // Stops after trial 0's last update, which is recorded as finished in its checkpoint.
+  ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
+  const fs::path metrics = base / "cut" / "trial_0" / "metrics.csv";
+  const std::string complete = slurp(metrics);
+  {  // as the kill would have left it: the last row missing
+    std::ofstream(metrics, std::ios::trunc) << complete.substr(0, complete.rfind('\n', complete.size() - 2) + 1);
+  }
+  ASSERT_NE(slurp(metrics), complete);
+  ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
+  for (const char* t : {"trial_0", "trial_1"})
+    EXPECT_EQ(metrics_without_timings(base / "full" / t / "metrics.csv"),
+              metrics_without_timings(base / "cut" / t / "metrics.csv")) << t;
+  EXPECT_EQ(slurp(metrics), complete);  // timings too: they come from the checkpoint
+  // Deleted outright, in a finished run: resuming it rebuilds the file and changes nothing else.
+  const std::string last = slurp(base / "cut" / "trial_1" / "metrics.csv");
+  fs::remove(base / "cut" / "trial_1" / "metrics.csv");
+  ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
+  EXPECT_EQ(slurp(base / "cut" / "trial_1" / "metrics.csv"), last);
+  fs::remove_all(base);
+}
+
 // The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
 // from the trial seed, the update and the rollout index: an interrupted run resumes bitwise.
 TEST(QuadLearning, HardwareProtocolResumesBitwise) {

@@ -144,12 +144,14 @@ struct ExternalSystem::Process {
 
 ExternalSystem::ExternalSystem(std::vector<std::string> command, double timeout_seconds,
                                std::function<nlohmann::json(const Vector&)> policy_document,
-                               int state_dim, int input_dim)
+                               int state_dim, int input_dim, nlohmann::json request_extras)
     : command_(std::move(command)),
       timeout_(timeout_seconds),
       policy_document_(std::move(policy_document)),
       n_(state_dim),
-      m_(input_dim) {
+      m_(input_dim),
+      request_extras_(std::move(request_extras)) {
+  if (!request_extras_.is_object()) throw std::invalid_argument("request_extras must be an object");
   if (command_.empty()) throw InputError("real.command must name the process to run");
   if (!(timeout_ > 0)) throw InputError("real.timeout_seconds must be > 0");
 }
@@ -198,6 +200,7 @@ Trajectory ExternalSystem::rollout_seeded(const Policy&, const Vector& theta, co
                         {"reference", std::vector<double>(ref.data(), ref.data() + ref.size())},
                         {"horizon", horizon},
                         {"seed", seed}};
+  for (const auto& [key, value] : request_extras_.items()) req[key] = value;
   if (!process_->write_all(req.dump() + "\n")) return fail("the process is not reading (crashed?)");
   std::string why;
   const std::string line = process_->read_line(deadline, why);

@@ -1,6 +1,11 @@
 #include "hygipo/io.hpp"
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -162,16 +167,53 @@ json read_json_file(const std::string& path, const std::string& what) {
   return parse_json_text(read_text_file(path, what), what + " " + path);
 }
 
+std::string output_error_message(const std::string& verb, const std::string& path, int err) {
+  std::string fix;
+  switch (err) {
+    case ENOSPC:
+    case EDQUOT:
+    case EFBIG: fix = "free disk space or raise the limit, or write elsewhere"; break;
+    case EACCES:
+    case EPERM: fix = "check the permissions, or write elsewhere"; break;
+    case EROFS: fix = "the file system is read-only; write elsewhere"; break;
+    case ENOTDIR: fix = "a part of the path is a file, not a directory; choose another path"; break;
+    case EEXIST: fix = "something is in the way (a file or a dangling symbolic link); remove it or choose another path"; break;
+    case EISDIR: fix = "the path is a directory; name a file"; break;
+    case ENOENT: fix = "a part of the path is missing (a dangling symbolic link?); choose another path"; break;
+    default: fix = "choose another path"; break;
+  }
+  return "cannot " + verb + " " + path + ": " + std::strerror(err) + " (" + fix + ")";
+}
+
 void write_text_file_atomic(const std::string& path, const std::string& content) {
   const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot write " + tmp);
-    out << content;
-    out.flush();
-    if (!out) throw std::runtime_error("write failed for " + tmp);
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw OutputError(output_error_message("write", tmp, errno));
+  auto fail = [&](int err, const std::string& what) {
+    ::unlink(tmp.c_str());  // never leave a partial PATH.tmp behind
+    throw OutputError(output_error_message("write", what, err));
+  };
+  size_t done = 0;
+  while (done < content.size()) {
+    const ssize_t k = ::write(fd, content.data() + done, content.size() - done);
+    if (k < 0 && errno == EINTR) continue;
+    if (k <= 0) {
+      const int err = k < 0 ? errno : EIO;
+      ::close(fd);
+      fail(err, tmp);
+    }
+    done += static_cast<size_t>(k);
   }
-  std::filesystem::rename(tmp, path);
+  if (::close(fd) != 0) fail(errno, tmp);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) fail(errno, path);
+}
+
+void create_directories_or_explain(const std::string& path) {
+  std::error_code ec;
+  std::filesystem::create_directories(path, ec);
+  if (ec) throw OutputError(output_error_message("create directory", path, ec.value()));
+  if (!std::filesystem::is_directory(path, ec))
+    throw OutputError(output_error_message("create directory", path, ENOTDIR));
 }
 
 }  // namespace hygipo

@@ -108,7 +108,9 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
     b.real = std::make_shared<ExternalSystem>(
         c.external_command, c.external_timeout,
         [policy](const Vector& theta) { return policy_to_json(*policy, theta); },
-        layout::kStateDim, layout::kInputDim);
+        layout::kStateDim, layout::kInputDim,
+        // Where f_A clamps: a process that clamps elsewhere refuses the request (serve, bridge).
+        nlohmann::json{{"command_limit", c.nominal.controller.command_limit}});
   } else {
     b.real = std::make_shared<ModelRealSystem>(b.real_model);
   }

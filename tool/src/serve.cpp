@@ -87,6 +87,19 @@ int run_serve(const ServeOptions& o) {
       if (pf.layers != bench.policy->layers())
         throw InputError("request policy: layers do not match the served config's network");
       const auto horizon = static_cast<int>(integer_of(req, "horizon", 1, kMaxHorizon));
+      // The learner's model clamps commands at its controller.command_limit; this system's
+      // controller clamps at the served config's. If they differ the learner would use a wrong
+      // ∂f/∂u for every command between the two limits: refuse to fly.
+      if (req.contains("command_limit")) {
+        const double served = cfg.nominal.controller.command_limit;
+        if (!req["command_limit"].is_number())
+          throw InputError("\"command_limit\" must be a number (the learner's controller.command_limit)");
+        if (req["command_limit"].get<double>() != served)
+          throw InputError("the learner's controller.command_limit " + req["command_limit"].dump() +
+                           " differs from this system's " + nlohmann::json(served).dump() +
+                           " (it clamps commands there): give both configs the same "
+                           "controller.command_limit");
+      }
       const Trajectory tr = bench.real->rollout_seeded(
           *bench.policy, pf.theta, vector_of(req, "start_state", n), vector_of(req, "reference", n),
           horizon, seed_of(req));

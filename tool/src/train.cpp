@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <optional>
 #include <sstream>
 #include <thread>
 
@@ -17,6 +18,8 @@
 #include "hygipo/io.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/run_output.hpp"
+#include "hygipo/mlp_policy.hpp"
+#include "hygipo/run_dir.hpp"
 
 namespace hygipo::app {
 
@@ -161,7 +164,35 @@ bool directory_has_files(const fs::path& p) {
   return fs::exists(p, ec) && fs::is_directory(p, ec) && !fs::is_empty(p, ec);
 }
 
+/// The parameter count of the config's network, refused (naming policy.hidden_layers) if it
+/// does not fit an int or the learner's matrices do not fit into memory: checked before the
+/// network or the output directory is created.
+void check_network(const quad::BenchmarkConfig& cfg) {
+  std::vector<std::int64_t> layers{quad::layout::kStateDim + 3};
+  for (int w : cfg.hidden_layers) layers.push_back(w);
+  layers.push_back(quad::layout::kInputDim);
+  check_learner_fits_memory(mlp_parameter_count(layers, "policy.hidden_layers"), cfg.hidden_layers);
+}
+
+/// "during trial 2/3 after 4 of 10 updates; …saved in DIR/trial_1/checkpoint.json. Continue
+/// with: hygipo train --resume DIR" — what SIGINT/SIGTERM print (install_interrupt_handlers).
+std::string where_the_run_stands(const fs::path& dir, int trial, int trials, int completed,
+                                 int updates, bool saved) {
+  std::string m = "during trial " + std::to_string(trial + 1) + "/" + std::to_string(trials) +
+                  " after " + std::to_string(completed) + " of " + std::to_string(updates) +
+                  " update(s) of that trial; ";
+  if (saved)
+    m += "the state after update " + std::to_string(completed) + " is saved in " +
+         (dir / ("trial_" + std::to_string(trial)) / "checkpoint.json").string();
+  else
+    m += "the run's settings are saved in " + dir.string();
+  return m + ". Continue with: hygipo train --resume " + shell_quote(dir.string());
+}
+
 }  // namespace
+
+int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::Benchmark& bench,
+             const TrainOptions& o, std::chrono::steady_clock::time_point t_start);
 
 int run_train(const TrainOptions& o) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -178,6 +209,7 @@ int run_train(const TrainOptions& o) {
   fs::path dir;
   quad::BenchmarkConfig cfg;
   json run;
+  std::optional<RunDirectory> claim;
   if (resume) {
     dir = o.resume_dir;
     if (!fs::exists(dir / "run.json"))
@@ -191,6 +223,8 @@ int run_train(const TrainOptions& o) {
     if (o.threads > 0 && o.threads != recorded && !o.quiet)
       std::cerr << "hygipo: note: resuming with --threads " << o.threads << " (run used "
                 << recorded << "); results may differ in the last bits from an uninterrupted run\n";
+    check_network(cfg);
+    claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
     dir = o.out_dir;
     if (directory_has_files(dir))
@@ -209,9 +243,12 @@ int run_train(const TrainOptions& o) {
     if (o.trials > 0) cfg.trials = o.trials;
     if (o.updates >= 0) cfg.trial.updates = o.updates;
     cfg.trial.threads = o.threads > 0 ? o.threads : 2;
+    // Every check of the config runs before anything is written (no directory is left
+    // behind by a refused run): validate, the network's size and memory, the benchmark.
     cfg.validate();
-    fs::create_directories(dir);
-    write_text_file_atomic((dir / "config.json").string(), quad::config_to_json(cfg).dump(2) + "\n");
+    check_network(cfg);
+    (void)quad::make_benchmark(cfg);
+    claim.emplace(RunDirectory::claim_new(dir.string()));
     run = {{"format", "hygipo-run"},
            {"version", 1},
            {"seed", cfg.seed},
@@ -219,17 +256,33 @@ int run_train(const TrainOptions& o) {
            {"trials", cfg.trials},
            {"config_source", o.config_path},
            {"overrides", o.overrides}};
-    write_text_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+    try {
+      write_text_file_atomic((dir / "config.json").string(), quad::config_to_json(cfg).dump(2) + "\n");
+      write_text_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+    } catch (...) {
+      claim->abandon({"config.json", "run.json"});
+      throw;
+    }
   }
   cfg.learner.threads = cfg.trial.threads;
   set_blas_threads(cfg.trial.threads);
 
   const quad::Benchmark bench = quad::make_benchmark(cfg);
+  try {
+    return train_in(dir, cfg, bench, o, t_start);
+  } catch (const OutputError& e) {
+    throw OutputError(std::string(e.what()) + "; what was computed before is saved, continue with: "
+                      "hygipo train --resume " + shell_quote(dir.string()));
+  }
+}
+
+int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::Benchmark& bench,
+             const TrainOptions& o, std::chrono::steady_clock::time_point t_start) {
   std::vector<TrialState> states;
   int updates_this_process = 0;
   for (int trial = 0; trial < cfg.trials; ++trial) {
     const fs::path tdir = dir / ("trial_" + std::to_string(trial));
-    fs::create_directories(tdir);
+    create_directories_or_explain(tdir.string());
     const fs::path ckpt = tdir / "checkpoint.json";
     TrialState s;
     if (fs::exists(ckpt)) {
@@ -254,11 +307,16 @@ int run_train(const TrainOptions& o) {
       if (!(s.trust_radius >= cfg.learner.trust_region.min_radius &&
             s.trust_radius <= cfg.learner.trust_region.max_radius))
         refuse("trust_radius outside [trust_region.min_radius, trust_region.max_radius]");
+      // metrics.csv is derived from the checkpoint's history: rebuild it, so a kill between
+      // the checkpoint's rename and the metrics.csv write never leaves it a row short.
+      write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(s));
     } else {
       s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
                               *bench.test_waypoints, cfg.trial.test_references,
                               cfg.learner.trust_region);
     }
+    set_interrupt_message(where_the_run_stands(dir, trial, cfg.trials, s.completed_updates,
+                                               cfg.trial.updates, fs::exists(ckpt)));
     if (!s.finished()) {
       TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,
                                bench.waypoints, cfg.learner, cfg.trial);
@@ -267,6 +325,8 @@ int run_train(const TrainOptions& o) {
         if (st.finished()) write_test_trajectories(st, tests, bench, tdir);
         write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
         write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
+        set_interrupt_message(where_the_run_stands(dir, trial, cfg.trials, st.completed_updates,
+                                                   cfg.trial.updates, true));
         const IterationMetrics& m = st.history.back();
         if (!o.quiet) {
           std::ostringstream line;
@@ -298,6 +358,9 @@ int run_train(const TrainOptions& o) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   const json summary = make_summary(states, cfg, wall);
   write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");
+  set_interrupt_message("after all trials finished; the results in " + dir.string() +
+                        " are complete (only the plots may be missing: " HYGIPO_PLOT_SCRIPT " " +
+                        shell_quote(dir.string()) + ")");
   std::cout << std::fixed << std::setprecision(4) << "hygipo: " << states.size() << " trial(s), "
             << "final terminal distance " << summary["final_terminal_distance"]["mean"].get<double>()
             << " ± " << summary["final_terminal_distance"]["std"].get<double>() << " m after "
@@ -313,6 +376,8 @@ int run_train(const TrainOptions& o) {
 
 int run_rollout(const RolloutOptions& o) {
   if (o.waypoint.size() != 3) throw InputError("--waypoint needs X,Y,Z");
+  if (fs::is_directory(o.out_path))
+    throw InputError("--out " + o.out_path + " is a directory; name the CSV file to write");
   if (fs::exists(o.out_path) && !o.force)
     throw InputError("--out " + o.out_path + " exists; choose another file or add --force");
   quad::BenchmarkConfig cfg;
@@ -346,6 +411,12 @@ int run_rollout(const RolloutOptions& o) {
 }  // namespace hygipo::app
 
 int hygipo::app::run_train_entry(const TrainOptions& o) {
+  // SIGINT/SIGTERM print where the run stands and the resume command (the state is saved after
+  // every update); the message is published once the output directory is claimed.
+  install_interrupt_handlers();
+  struct Restore {
+    ~Restore() { remove_interrupt_handlers(); }
+  } restore;
   try {
     return run_train(o);
   } catch (const StopRequested&) {

@@ -21,10 +21,12 @@ class ExternalSystem final : public RealSystem {
  public:
   /// `command`: argv of the process (found on PATH if not a path). `policy_document(θ)`: the
   /// policy as the JSON the process expects (a hygipo-policy document). `timeout_seconds`:
-  /// longest wait for one reply (including the process start).
+  /// longest wait for one reply (including the process start). `request_extras`: keys added
+  /// to every request, e.g. {"command_limit": L}, where the learner's model clamps commands,
+  /// so that the process can refuse to fly if it clamps elsewhere (docs/protocol.md).
   ExternalSystem(std::vector<std::string> command, double timeout_seconds,
                  std::function<nlohmann::json(const Vector&)> policy_document, int state_dim,
-                 int input_dim);
+                 int input_dim, nlohmann::json request_extras = nlohmann::json::object());
   ~ExternalSystem() override;
 
   Trajectory rollout(const Policy& policy, const Vector& theta, const Vector& x0,
@@ -39,6 +41,7 @@ class ExternalSystem final : public RealSystem {
   double timeout_;
   std::function<nlohmann::json(const Vector&)> policy_document_;
   int n_, m_;
+  nlohmann::json request_extras_;
   mutable std::unique_ptr<Process> process_;
   mutable std::mutex mutex_;
   mutable long long next_id_ = 1;
