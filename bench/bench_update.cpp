@@ -17,7 +17,7 @@ struct Fixture {
     config.learner.threads = threads;
     if (const char* e = std::getenv("HYGIPO_BENCH_EPS")) config.learner.step_regularization = std::atof(e);
     config.trial.threads = threads;
-    set_blas_threads(threads);
+    use_single_threaded_blas();
     bench = quad::make_benchmark(config);
     // A policy a few updates into training: start from the default init and take 3 updates so
     // the batch moves and constraints matter.

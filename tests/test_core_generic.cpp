@@ -3,9 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cstring>
 
 #include "double_integrator.hpp"
+#include "hygipo/blas.hpp"
 #include "hygipo/experiment.hpp"
+#include "hygipo/rng.hpp"
 
 namespace {
 using namespace hygipo;
@@ -285,6 +288,31 @@ TEST(TrustRegion, SettingErrorsNameTheField) {
     FAIL() << "shrink_factor = 1 must be refused";
   } catch (const SettingError& e) {
     EXPECT_EQ(e.key(), "trust_region.shrink_factor");
+  }
+}
+
+// syrk_lower_add: the lower triangle of C + alpha·AᵀA, bitwise the same for every thread count
+// (fixed panels, issue 10 #17), on sizes that are and are not multiples of the panel width.
+TEST(Blas, SyrkLowerAddIsTheSameForEveryThreadCount) {
+  use_single_threaded_blas();
+  for (const int k : {5, kSyrkPanel, 2 * kSyrkPanel + 37}) {
+    Rng rng(static_cast<std::uint64_t>(k), 0);
+    Matrix A(301, k), C0(k, k);
+    for (Index i = 0; i < A.size(); ++i) A.data()[i] = rng.uniform(-1.0, 1.0);
+    for (Index i = 0; i < C0.size(); ++i) C0.data()[i] = rng.uniform(-1.0, 1.0);
+    Matrix one = C0;
+    syrk_lower_add(A, 0.7, one, 1);
+    const Matrix expected = C0 + 0.7 * A.transpose() * A;
+    for (Index j = 0; j < k; ++j)
+      for (Index i = j; i < k; ++i) ASSERT_NEAR(one(i, j), expected(i, j), 1e-11) << i << "," << j;
+    for (Index j = 1; j < k; ++j)  // the strict upper triangle is not touched
+      for (Index i = 0; i < j; ++i) ASSERT_EQ(one(i, j), C0(i, j));
+    for (const int threads : {2, 3, 8}) {
+      Matrix many = C0;
+      syrk_lower_add(A, 0.7, many, threads);
+      EXPECT_EQ(std::memcmp(one.data(), many.data(), sizeof(double) * one.size()), 0)
+          << "k = " << k << ", threads = " << threads;
+    }
   }
 }
 

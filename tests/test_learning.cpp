@@ -120,6 +120,25 @@ TEST(QuadLearning, ResumeRebuildsMetricsCsvFromTheCheckpoint) {
   fs::remove_all(base);
 }
 
+// The update's reductions have a fixed order (dsyrk over fixed column panels, single-threaded
+// OpenBLAS; per-rollout work in per-rollout storage): --threads 1 and --threads 2 give the
+// same files bitwise (issue 10 #17; they used to differ in the last bits from the first update).
+TEST(QuadLearning, ThreadCountDoesNotChangeResults) {
+  const fs::path base = fs::temp_directory_path() / ("hygipo_threads_" + std::to_string(::getpid()));
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const fs::path cfg = base / "cfg.json";
+  std::ofstream(cfg) << R"({"experiment": {"trials": 1, "updates": 2, "test_waypoints": 4}})";
+  const std::string common = "--config " + cfg.string() + " --no-plots --quiet --seed 1";
+  ASSERT_EQ(run("train " + common + " --threads 1 --out " + (base / "t1").string()), 0);
+  ASSERT_EQ(run("train " + common + " --threads 2 --out " + (base / "t2").string()), 0);
+  EXPECT_EQ(slurp(base / "t1/trial_0/final_policy.json"), slurp(base / "t2/trial_0/final_policy.json"));
+  EXPECT_EQ(metrics_without_timings(base / "t1/trial_0/metrics.csv"),
+            metrics_without_timings(base / "t2/trial_0/metrics.csv"));
+  EXPECT_EQ(slurp(base / "t1/trial_0/test_trajectories.csv"), slurp(base / "t2/trial_0/test_trajectories.csv"));
+  fs::remove_all(base);
+}
+
 // The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
 // from the trial seed, the update and the rollout index: an interrupted run resumes bitwise.
 TEST(QuadLearning, HardwareProtocolResumesBitwise) {

@@ -29,12 +29,11 @@ TEST(AllocationCounter, CountsEigenAndStdAllocations) {
 
 /// Steady-state updates on the quadcopter benchmark (short horizon, state constraints on,
 /// function-space damping on so every stage runs), for `threads` OpenMP threads of the
-/// learner's own loops. OpenBLAS runs single-threaded here: its threaded dsyrk allocates a job
-/// table on every call (OpenBLAS's driver/level3, outside hygipo), so with --threads 2 the CLI's
-/// update makes exactly those allocations (two dsyrk calls per rollout batch and one for the
-/// function-space metric).
+/// learner's own loops. OpenBLAS runs single-threaded, as in the CLI (use_single_threaded_blas:
+/// the learner parallelizes dsyrk over fixed panels itself, so results do not depend on the
+/// thread count; OpenBLAS's threaded dsyrk also allocated a job table on every call).
 void expect_allocation_free_updates(int threads, double output_regularization) {
-  set_blas_threads(1);
+  use_single_threaded_blas();
   quad::BenchmarkConfig cfg;
   cfg.task.horizon = 60;
   cfg.learner.output_regularization = output_regularization;

@@ -144,7 +144,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
              ws.cost_residual.squaredNorm()) /
             B;
-    syrk_lower_add(ws.weighted_cost_rows, scale, q.H);
+    syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
     q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
 
     // State rows: lo' ≤ x_base + M θ̂ ≤ hi' with x_base = x_meas + M_x0 x̂0 and the bounds relaxed
@@ -213,7 +213,7 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
     }
   });
   ws.output_metric.setZero(k, k);
-  syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric);
+  syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric, threads);
   ws.output_metric.triangularView<Eigen::StrictlyUpper>() = ws.output_metric.transpose();
 }
 }  // namespace

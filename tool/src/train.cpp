@@ -218,11 +218,9 @@ int run_train(const TrainOptions& o) {
     run = read_json_file((dir / "run.json").string(), "run file");
     cfg = quad::config_from_json(read_json_file((dir / "config.json").string(), "config"),
                                  (dir / "config.json").string());
+    // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
-    if (o.threads > 0 && o.threads != recorded && !o.quiet)
-      std::cerr << "hygipo: note: resuming with --threads " << o.threads << " (run used "
-                << recorded << "); results may differ in the last bits from an uninterrupted run\n";
     check_network(cfg);
     claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
@@ -265,7 +263,7 @@ int run_train(const TrainOptions& o) {
     }
   }
   cfg.learner.threads = cfg.trial.threads;
-  set_blas_threads(cfg.trial.threads);
+  use_single_threaded_blas();  // parallel over fixed panels instead: thread-count independent
 
   const quad::Benchmark bench = quad::make_benchmark(cfg);
   try {

@@ -1,16 +1,22 @@
-// The few BLAS-3 calls the update needs, on the multithreaded OpenBLAS.
+// The few BLAS-3 calls the update needs. The BLAS itself runs single-threaded; the update
+// parallelizes over fixed column panels, so results do not depend on the thread count.
 #pragma once
 
 #include "hygipo/types.hpp"
 
 namespace hygipo {
 
-/// Lower triangle of C += alpha · AᵀA (dsyrk). Only the lower triangle of C is referenced.
-/// Runs on the BLAS's own threads (set once per process with set_blas_threads).
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C);
-/// Sets OpenBLAS's thread count for the whole process (no effect with a single-threaded BLAS).
-/// Process state: the program calls it once at start (the CLI after reading --threads, the
-/// Python module in train()), never the library's inner loops.
-void set_blas_threads(int threads);
+/// Width of the column panels of syrk_lower_add: fixed, so the summation order of every entry
+/// is the same for any thread count.
+inline constexpr int kSyrkPanel = 256;
+
+/// Lower triangle of C += alpha · AᵀA. Only the lower triangle of C is referenced. Computed
+/// panel by panel (dsyrk on the diagonal block, dgemm below it), the panels spread over
+/// `threads` OpenMP threads; bitwise the same result for every `threads`.
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
+/// Makes OpenBLAS single-threaded for the whole process: OpenBLAS splits its work by its thread
+/// count, which changes the last bits of the result (issue 10 #17). Process state: the program
+/// calls it once at start (the CLI, the Python module via run_train, the benchmarks).
+void use_single_threaded_blas();
 
 }  // namespace hygipo
