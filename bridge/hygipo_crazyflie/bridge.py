@@ -211,6 +211,12 @@ class Bridge:
             if isinstance(horizon, bool) or not isinstance(horizon, int) \
                     or not 1 <= horizon <= MAX_HORIZON:
                 raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}]")
+            # hygipo sends the command_limit where its model f_A clamps; flying with another
+            # clip would give the learner a wrong df/du for commands between the two.
+            if "command_limit" in req and req["command_limit"] != self.cfg.max_command:
+                raise ValueError(f"the learner's controller.command_limit {req['command_limit']} "
+                                 f"differs from the bridge's max_command {self.cfg.max_command}: "
+                                 "start the bridge with --learner-config of this run")
             states, inputs = self.fly(MlpPolicy(req["policy"]),
                                       np.asarray(req["start_state"], dtype=float),
                                       np.asarray(req["reference"], dtype=float),

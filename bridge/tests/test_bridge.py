@@ -202,6 +202,15 @@ def test_learner_command_limit_is_read_from_the_hygipo_config(tmp_path):
         learner_command_limit(str(cfg))
 
 
+def test_request_with_another_command_limit_is_refused_without_flying(theta):
+    fake, bridge = make(learner_limit=1.5)
+    rep = bridge.handle(request(theta)[:-1] + ', "command_limit": 2.0}')
+    assert "command_limit 2.0 differs" in rep["error"]
+    assert fake.commands == []  # nothing flew
+    rep = bridge.handle(request(theta, horizon=3)[:-1] + ', "command_limit": 1.5}')
+    assert "error" not in rep and len(rep["inputs"]) == 3
+
+
 def test_hostile_requests_get_error_replies(theta):
     fake, bridge = make()
     for line in (request(theta, horizon=2**32 + 5), request(theta, horizon=0),

@@ -90,12 +90,13 @@ void RunDirectory::abandon(const std::vector<std::string>& own_files) {
   fs::remove(dir_, ec);  // only succeeds if empty: nothing the user put there is removed
 }
 
-double learner_memory_bytes(std::int64_t parameters) {
+double learner_memory_bytes(std::int64_t parameters, std::int64_t sensitivity_rows) {
   const double k = static_cast<double>(parameters);
-  return kDenseMatricesPerUpdate * 8.0 * k * k;
+  return 8.0 * k * (kDenseMatricesPerUpdate * k + static_cast<double>(sensitivity_rows));
 }
 
-void check_learner_fits_memory(std::int64_t parameters, const std::vector<int>& hidden_layers) {
+void check_learner_fits_memory(std::int64_t parameters, std::int64_t sensitivity_rows,
+                               const std::vector<int>& hidden_layers) {
   double available = 0;
   if (const char* env = std::getenv("HYGIPO_MEMORY_LIMIT_BYTES")) {
     available = std::strtod(env, nullptr);
@@ -104,16 +105,16 @@ void check_learner_fits_memory(std::int64_t parameters, const std::vector<int>& 
     if (pages <= 0 || page <= 0) return;  // unknown: do not guess
     available = static_cast<double>(pages) * static_cast<double>(page);
   }
-  const double need = learner_memory_bytes(parameters);
+  const double need = learner_memory_bytes(parameters, sensitivity_rows);
   if (need <= available) return;
   std::string layers;
   for (int w : hidden_layers) layers += (layers.empty() ? "" : ",") + std::to_string(w);
   char buf[160];
-  std::snprintf(buf, sizeof buf, "%lld parameters need about %.3g GB for the learner's %d "
-                "%lld x %lld matrices, more than the %.3g GB of memory",
+  std::snprintf(buf, sizeof buf, "%lld parameters need about %.3g GB for the learner (%d "
+                "%lld x %lld matrices and %lld sensitivity rows), more than the %.3g GB of memory",
                 static_cast<long long>(parameters), need / 1e9, kDenseMatricesPerUpdate,
                 static_cast<long long>(parameters), static_cast<long long>(parameters),
-                available / 1e9);
+                static_cast<long long>(sensitivity_rows), available / 1e9);
   throw InputError("policy.hidden_layers [" + layers + "]: the network is too large: " + buf +
                    " (use smaller hidden layers)");
 }

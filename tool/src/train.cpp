@@ -164,14 +164,24 @@ bool directory_has_files(const fs::path& p) {
   return fs::exists(p, ec) && fs::is_directory(p, ec) && !fs::is_empty(p, ec);
 }
 
-/// The parameter count of the config's network, refused (naming policy.hidden_layers) if it
-/// does not fit an int or the learner's matrices do not fit into memory: checked before the
-/// network or the output directory is created.
-void check_network(const quad::BenchmarkConfig& cfg) {
+/// Refuses (naming policy.hidden_layers) a network whose parameter count does not fit an int,
+/// or whose learner does not fit into memory; then builds the benchmark (which allocates
+/// nothing of the network's size). Runs before the output directory is created.
+quad::Benchmark checked_benchmark(const quad::BenchmarkConfig& cfg) {
   std::vector<std::int64_t> layers{quad::layout::kStateDim + 3};
   for (int w : cfg.hidden_layers) layers.push_back(w);
   layers.push_back(quad::layout::kInputDim);
-  check_learner_fits_memory(mlp_parameter_count(layers, "policy.hidden_layers"), cfg.hidden_layers);
+  const std::int64_t k = mlp_parameter_count(layers, "policy.hidden_layers");
+  quad::Benchmark bench = quad::make_benchmark(cfg);
+  const TaskSpec& t = bench.task;
+  const auto per_step = static_cast<std::int64_t>(t.cost_components().size() +
+                                                  t.constrained_states().size() +
+                                                  t.constrained_inputs().size());
+  const std::int64_t rows = static_cast<std::int64_t>(t.horizon) *
+                            (cfg.trial.batch_size * per_step +
+                             static_cast<std::int64_t>(t.cost_components().size()));
+  check_learner_fits_memory(k, rows, cfg.hidden_layers);
+  return bench;
 }
 
 /// "during trial 2/3 after 4 of 10 updates; …saved in DIR/trial_1/checkpoint.json. Continue
@@ -221,7 +231,7 @@ int run_train(const TrainOptions& o) {
     // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
-    check_network(cfg);
+    (void)checked_benchmark(cfg);
     claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
     dir = o.out_dir;
@@ -244,8 +254,7 @@ int run_train(const TrainOptions& o) {
     // Every check of the config runs before anything is written (no directory is left
     // behind by a refused run): validate, the network's size and memory, the benchmark.
     cfg.validate();
-    check_network(cfg);
-    (void)quad::make_benchmark(cfg);
+    (void)checked_benchmark(cfg);
     claim.emplace(RunDirectory::claim_new(dir.string()));
     run = {{"format", "hygipo-run"},
            {"version", 1},

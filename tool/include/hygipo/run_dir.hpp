@@ -40,15 +40,19 @@ class RunDirectory {
 };
 
 /// Bytes the learner allocates for a policy with `parameters` parameters (k): the update keeps
-/// several k × k matrices (the model Hessian H, the output metric G, the QP Hessian H + damping,
-/// its Cholesky factor and the QP's null-space/Gram work), about kDenseMatricesPerUpdate of
-/// them, plus per-rollout Jacobian rows.
+/// kDenseMatricesPerUpdate k × k matrices (the model Hessian H, the output metric G, the QP
+/// Hessian H + damping, its Cholesky factor, the QP's Gram/null-space work) and
+/// `sensitivity_rows` rows of k entries (the lifted sensitivities M_θ of the cost, constraint
+/// and input rows of every rollout of a batch, and the weighted cost rows). For the default
+/// network (k = 1859, batch 4, horizon 400) this is 352 MB; the measured peak RSS of
+/// `hygipo train` is 361 MB.
 inline constexpr int kDenseMatricesPerUpdate = 5;
-double learner_memory_bytes(std::int64_t parameters);
+double learner_memory_bytes(std::int64_t parameters, std::int64_t sensitivity_rows);
 /// Refuses (InputError naming policy.hidden_layers, the parameter count and the memory
 /// needed) a network whose learner would not fit into the machine's physical memory.
 /// `HYGIPO_MEMORY_LIMIT_BYTES` in the environment replaces the physical memory (tests).
-void check_learner_fits_memory(std::int64_t parameters, const std::vector<int>& hidden_layers);
+void check_learner_fits_memory(std::int64_t parameters, std::int64_t sensitivity_rows,
+                               const std::vector<int>& hidden_layers);
 
 /// A shell word for `s`: unchanged if it has only safe characters, else single-quoted.
 std::string shell_quote(const std::string& s);
