@@ -57,6 +57,11 @@ TEST(RunDirectory, AbandonRemovesOnlyWhatTheClaimCreated) {
     c.abandon({"config.json", "run.json"});
   }
   EXPECT_FALSE(fs::exists(dir));
+  {  // "DIR/" is the same directory, created by the claim
+    RunDirectory c = RunDirectory::claim_new(dir.string() + "/");
+    c.abandon({"config.json"});
+  }
+  EXPECT_FALSE(fs::exists(dir));
   fs::create_directories(dir);  // the user's own empty directory is kept
   {
     RunDirectory c = RunDirectory::claim_new(dir.string());

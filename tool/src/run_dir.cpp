@@ -39,8 +39,10 @@ int lock_directory(const std::string& dir, const std::string& flag) {
 
 }  // namespace
 
-RunDirectory RunDirectory::claim_new(const std::string& dir) {
-  const fs::path p(dir);
+RunDirectory RunDirectory::claim_new(const std::string& out) {
+  fs::path p(out);
+  if (p.filename().empty() && p.has_parent_path()) p = p.parent_path();  // "runs/x/" is runs/x
+  const std::string dir = p.string();
   std::error_code ec;
   if (fs::is_symlink(p, ec) && !fs::exists(p, ec))
     throw OutputError("cannot create --out " + dir + ": it is a symbolic link to " +
