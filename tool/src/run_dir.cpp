@@ -27,11 +27,14 @@ int lock_directory(const std::string& dir, const std::string& flag) {
   if (fd < 0) throw OutputError(output_error_message("open directory", dir, errno));
   if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
-    ::close(fd);
+    if (err != ENOLCK && err != EOPNOTSUPP && err != EINVAL) ::close(fd);
     if (err == EWOULDBLOCK)
       throw InputError(flag + " " + dir +
                        ": another hygipo train is writing to this directory right now; wait for "
                        "it to end or choose another directory");
+    // A file system without flock (some network mounts): run unlocked; for a new run the mkdir
+    // of the final directory is still the claim.
+    if (err == ENOLCK || err == EOPNOTSUPP || err == EINVAL) return fd;
     throw OutputError(output_error_message("lock directory", dir, err));
   }
   return fd;
