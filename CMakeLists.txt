@@ -19,6 +19,10 @@ find_package(proxsuite REQUIRED COMPONENTS proxsuite)
 find_package(OpenMP REQUIRED)
 find_package(CLI11 REQUIRED)
 find_library(OPENBLAS_LIBRARY NAMES openblas REQUIRED)
+# Linked through a target name, not the path, so that the installed package's export refers to
+# hygipo::OpenBLAS, which cmake/hygipoConfig.cmake.in finds again on the consumer's machine.
+add_library(hygipo::OpenBLAS UNKNOWN IMPORTED)
+set_target_properties(hygipo::OpenBLAS PROPERTIES IMPORTED_LOCATION "${OPENBLAS_LIBRARY}")
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(HYGIPO_NATIVE)
@@ -41,9 +45,10 @@ add_library(hygipo_core
   core/src/blas.cpp core/src/learner.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
   core/src/settings_fields.cpp core/src/experiment.cpp)
-target_include_directories(hygipo_core PUBLIC core/include)
+target_include_directories(hygipo_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/core/include>)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen
-  PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
+  PRIVATE OpenMP::OpenMP_CXX hygipo::OpenBLAS)
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK_ALLOCATION_LIMIT=1048576)
 
@@ -51,7 +56,8 @@ target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK
 # run outputs, and the external-process transport (a real system behind a pipe).
 add_library(hygipo_io io/src/io.cpp io/src/policy_file.cpp io/src/run_output.cpp
   io/src/external_system.cpp)
-target_include_directories(hygipo_io PUBLIC io/include)
+target_include_directories(hygipo_io PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/io/include>)
 target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json)
 set_target_properties(hygipo_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
@@ -143,3 +149,51 @@ if(HYGIPO_BUILD_BENCH)
   add_executable(hygipo_bench bench/bench_update.cpp)
   target_link_libraries(hygipo_bench PRIVATE hygipo_quadcopter benchmark::benchmark)
 endif()
+
+# ---------------------------------------------------------------------------------------------
+# Installed C++ package: `cmake --install build --prefix P` puts the public headers of core/ and
+# io/ (not core/src's internal ones), the static libraries and a CMake config in P, so that an
+# outside project does find_package(hygipo 0.1) and links hygipo::core (and hygipo::io).
+# examples/pendulum is such a project; the test example_outside_project builds it against a
+# staging install.
+# ---------------------------------------------------------------------------------------------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+set(HYGIPO_INSTALL_CMAKEDIR "${CMAKE_INSTALL_LIBDIR}/cmake/hygipo")
+
+add_library(hygipo::core ALIAS hygipo_core)
+add_library(hygipo::io ALIAS hygipo_io)
+set_target_properties(hygipo_core PROPERTIES EXPORT_NAME core)
+set_target_properties(hygipo_io PROPERTIES EXPORT_NAME io)
+target_include_directories(hygipo_core INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_include_directories(hygipo_io INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_features(hygipo_core INTERFACE cxx_std_20)
+# ABI of the Eigen objects that cross the library boundary: -march=native on an AVX-512 machine
+# gives EIGEN_MAX_ALIGN_BYTES = 64 and Eigen's own aligned allocator, without it 16 and plain
+# malloc, so a VectorXd allocated in hygipo_core and freed in a consumer compiled without the
+# flag is freed with the wrong function. The consumer therefore compiles with the library's
+# instruction set (in-tree targets get it from add_compile_options above).
+if(HYGIPO_NATIVE)
+  target_compile_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:-march=native>)
+endif()
+# A sanitized static library needs the sanitizer runtimes at the consumer's link.
+if(HYGIPO_SANITIZE)
+  target_link_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>)
+endif()
+
+install(TARGETS hygipo_core hygipo_io EXPORT hygipoTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY core/include/ io/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+  FILES_MATCHING PATTERN "*.hpp")
+install(EXPORT hygipoTargets NAMESPACE hygipo:: FILE hygipoTargets.cmake
+  DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
+configure_package_config_file(cmake/hygipoConfig.cmake.in
+  "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfig.cmake"
+  INSTALL_DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
+# 0.x: a minor version may break the API, so 0.1 accepts 0.1.* only.
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/hygipoConfigVersion.cmake"
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfig.cmake"
+  "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfigVersion.cmake"
+  DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
