@@ -142,6 +142,13 @@ if(HYGIPO_BUILD_TESTS)
       ENVIRONMENT "PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/python:${CMAKE_CURRENT_SOURCE_DIR}/bridge;OMP_NUM_THREADS=1"
       TIMEOUT 300)
   endif()
+  # The installed package from an outside project: cmake --install into build/stage, then
+  # examples/pendulum configured with find_package(hygipo), built and run (it must learn).
+  add_test(NAME example_outside_project
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tests/example_outside_project.sh ${CMAKE_COMMAND}
+            ${CMAKE_CURRENT_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_GENERATOR}
+            ${CMAKE_CXX_COMPILER} ${Eigen3_DIR} ${nlohmann_json_DIR})
+  set_tests_properties(example_outside_project PROPERTIES TIMEOUT 900)
 endif()
 
 if(HYGIPO_BUILD_BENCH)
