@@ -33,6 +33,19 @@ if grep -rqs --include=build.ninja --include=flags.make -e "$src/core/include" \
   echo "the example was compiled against the source tree"; exit 1
 fi
 
+# The version file: 0.1 is what this tree provides, 0.2 (a possibly breaking 0.x) is refused.
+mkdir -p "$work/version_check"
+cat > "$work/version_check/CMakeLists.txt" <<'CMAKE'
+cmake_minimum_required(VERSION 3.22)
+project(version_check LANGUAGES CXX)
+find_package(hygipo 0.2 QUIET)
+if(hygipo_FOUND)
+  message(FATAL_ERROR "find_package(hygipo 0.2) accepted version ${hygipo_VERSION}")
+endif()
+CMAKE
+"$cmake_bin" -S "$work/version_check" -B "$work/version_check/build" -G "$generator" \
+  -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_PREFIX_PATH="$stage" >/dev/null
+
 OMP_NUM_THREADS=1 "$work/build/pendulum" --updates 10 --seed 1 --out "$work/out"
 grep -q '"hygipo-policy"' "$work/out/policy.json" || { echo "no policy file written"; exit 1; }
 [ "$(wc -l < "$work/out/metrics.csv")" -eq 12 ] || { echo "metrics.csv: expected header + 11 rows"; exit 1; }
