@@ -185,7 +185,7 @@ if(HYGIPO_NATIVE)
 endif()
 # A sanitized static library needs the sanitizer runtimes at the consumer's link.
 if(HYGIPO_SANITIZE)
-  target_link_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>)
+  target_link_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>")
 endif()
 
 install(TARGETS hygipo_core hygipo_io EXPORT hygipoTargets
