@@ -45,8 +45,7 @@ add_library(hygipo_core
   core/src/blas.cpp core/src/learner.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
   core/src/settings_fields.cpp core/src/experiment.cpp)
-target_include_directories(hygipo_core PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/core/include>)
+target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen
   PRIVATE OpenMP::OpenMP_CXX hygipo::OpenBLAS)
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -56,8 +55,7 @@ target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK
 # run outputs, and the external-process transport (a real system behind a pipe).
 add_library(hygipo_io io/src/io.cpp io/src/policy_file.cpp io/src/run_output.cpp
   io/src/external_system.cpp)
-target_include_directories(hygipo_io PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/io/include>)
+target_include_directories(hygipo_io PUBLIC io/include)
 target_link_libraries(hygipo_io PUBLIC hygipo_core nlohmann_json::nlohmann_json)
 set_target_properties(hygipo_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
@@ -172,8 +170,13 @@ add_library(hygipo::core ALIAS hygipo_core)
 add_library(hygipo::io ALIAS hygipo_io)
 set_target_properties(hygipo_core PROPERTIES EXPORT_NAME core)
 set_target_properties(hygipo_io PROPERTIES EXPORT_NAME io)
-target_include_directories(hygipo_core INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_include_directories(hygipo_io INTERFACE $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+# install(EXPORT) refuses source-tree paths in usage requirements, so the include directories
+# the libraries publish are restated per interface here (their own compile keeps core/include,
+# io/include from the target_include_directories above).
+set_target_properties(hygipo_core PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
+  "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/core/include>;$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+set_target_properties(hygipo_io PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
+  "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/io/include>;$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
 target_compile_features(hygipo_core INTERFACE cxx_std_20)
 # ABI of the Eigen objects that cross the library boundary: -march=native on an AVX-512 machine
 # gives EIGEN_MAX_ALIGN_BYTES = 64 and Eigen's own aligned allocator, without it 16 and plain
