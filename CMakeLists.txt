@@ -186,8 +186,12 @@ target_compile_features(hygipo_core INTERFACE cxx_std_20)
 if(HYGIPO_NATIVE)
   target_compile_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:-march=native>)
 endif()
-# A sanitized static library needs the sanitizer runtimes at the consumer's link.
+# A sanitized static library needs the sanitizer runtimes at the consumer's link, and the
+# consumer's compile needs -fsanitize=address too: under __SANITIZE_ADDRESS__ Eigen stops
+# trusting glibc's 16-byte malloc alignment and switches to its own aligned allocator, the same
+# allocator mismatch as above.
 if(HYGIPO_SANITIZE)
+  target_compile_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>")
   target_link_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>")
 endif()
 
