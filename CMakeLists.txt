@@ -19,6 +19,10 @@ find_package(proxsuite REQUIRED COMPONENTS proxsuite)
 find_package(OpenMP REQUIRED)
 find_package(CLI11 REQUIRED)
 find_library(OPENBLAS_LIBRARY NAMES openblas REQUIRED)
+# Linked through a target name, not the path, so that the installed package's export refers to
+# hygipo::OpenBLAS, which cmake/hygipoConfig.cmake.in finds again on the consumer's machine.
+add_library(hygipo::OpenBLAS UNKNOWN IMPORTED)
+set_target_properties(hygipo::OpenBLAS PROPERTIES IMPORTED_LOCATION "${OPENBLAS_LIBRARY}")
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(HYGIPO_NATIVE)
@@ -43,7 +47,7 @@ add_library(hygipo_core
   core/src/settings_fields.cpp core/src/experiment.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
 target_link_libraries(hygipo_core PUBLIC Eigen3::Eigen
-  PRIVATE OpenMP::OpenMP_CXX ${OPENBLAS_LIBRARY})
+  PRIVATE OpenMP::OpenMP_CXX hygipo::OpenBLAS)
 set_target_properties(hygipo_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(hygipo_core PUBLIC EIGEN_DONT_PARALLELIZE EIGEN_STACK_ALLOCATION_LIMIT=1048576)
 
@@ -139,6 +143,13 @@ if(HYGIPO_BUILD_TESTS)
       ENVIRONMENT "PYTHONPATH=${CMAKE_CURRENT_SOURCE_DIR}/python:${CMAKE_CURRENT_SOURCE_DIR}/bridge;OMP_NUM_THREADS=1"
       TIMEOUT 300)
   endif()
+  # The installed package from an outside project: cmake --install into build/stage, then
+  # examples/pendulum configured with find_package(hygipo), built and run (it must learn).
+  add_test(NAME example_outside_project
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tests/example_outside_project.sh ${CMAKE_COMMAND}
+            ${CMAKE_CURRENT_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_GENERATOR}
+            ${CMAKE_CXX_COMPILER} ${Eigen3_DIR} ${nlohmann_json_DIR})
+  set_tests_properties(example_outside_project PROPERTIES TIMEOUT 900)
 endif()
 
 if(HYGIPO_BUILD_BENCH)
@@ -146,3 +157,60 @@ if(HYGIPO_BUILD_BENCH)
   add_executable(hygipo_bench bench/bench_update.cpp)
   target_link_libraries(hygipo_bench PRIVATE hygipo_quadcopter benchmark::benchmark)
 endif()
+
+# ---------------------------------------------------------------------------------------------
+# Installed C++ package: `cmake --install build --prefix P` puts the public headers of core/ and
+# io/ (not core/src's internal ones), the static libraries and a CMake config in P, so that an
+# outside project does find_package(hygipo 0.1) and links hygipo::core (and hygipo::io).
+# examples/pendulum is such a project; the test example_outside_project builds it against a
+# staging install.
+# ---------------------------------------------------------------------------------------------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+set(HYGIPO_INSTALL_CMAKEDIR "${CMAKE_INSTALL_LIBDIR}/cmake/hygipo")
+
+add_library(hygipo::core ALIAS hygipo_core)
+add_library(hygipo::io ALIAS hygipo_io)
+set_target_properties(hygipo_core PROPERTIES EXPORT_NAME core)
+set_target_properties(hygipo_io PROPERTIES EXPORT_NAME io)
+# install(EXPORT) refuses source-tree paths in usage requirements, so the include directories
+# the libraries publish are restated per interface here (their own compile keeps core/include,
+# io/include from the target_include_directories above).
+set_target_properties(hygipo_core PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
+  "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/core/include>;$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+set_target_properties(hygipo_io PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
+  "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/io/include>;$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+target_compile_features(hygipo_core INTERFACE cxx_std_20)
+# ABI of the Eigen objects that cross the library boundary: -march=native on an AVX-512 machine
+# gives EIGEN_MAX_ALIGN_BYTES = 64 and Eigen's own aligned allocator, without it 16 and plain
+# malloc, so a VectorXd allocated in hygipo_core and freed in a consumer compiled without the
+# flag is freed with the wrong function. The consumer therefore compiles with the library's
+# instruction set (in-tree targets get it from add_compile_options above).
+if(HYGIPO_NATIVE)
+  target_compile_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:-march=native>)
+endif()
+# A sanitized static library needs the sanitizer runtimes at the consumer's link, and the
+# consumer's compile needs -fsanitize=address too: under __SANITIZE_ADDRESS__ Eigen stops
+# trusting glibc's 16-byte malloc alignment and switches to its own aligned allocator, the same
+# allocator mismatch as above.
+if(HYGIPO_SANITIZE)
+  target_compile_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>")
+  target_link_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_SANITIZER_FLAGS}>")
+endif()
+
+install(TARGETS hygipo_core hygipo_io EXPORT hygipoTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY core/include/ io/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+  FILES_MATCHING PATTERN "*.hpp")
+install(EXPORT hygipoTargets NAMESPACE hygipo:: FILE hygipoTargets.cmake
+  DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
+configure_package_config_file(cmake/hygipoConfig.cmake.in
+  "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfig.cmake"
+  INSTALL_DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
+# 0.x: a minor version may break the API, so 0.1 accepts 0.1.* only.
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/hygipoConfigVersion.cmake"
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfig.cmake"
+  "${CMAKE_CURRENT_BINARY_DIR}/hygipoConfigVersion.cmake"
+  DESTINATION ${HYGIPO_INSTALL_CMAKEDIR})
