@@ -21,14 +21,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ._core import BatchSimulator, InputError, Simulator, load_policy as _load_policy, run_train
+from ._core import (BatchSimulator, InputError, Simulator, load_policy as _load_policy,
+                    quadcopter_problem, run_train)
 
 from .system import (GymnasiumSystem, RolloutFailed, Task, casadi_model, external_process,
                      mlp_policy, model_system, python_model, train_system)
 
 __all__ = ["Simulator", "BatchSimulator", "InputError", "train", "load_policy", "save_policy",
            "GymnasiumSystem", "RolloutFailed", "Task", "casadi_model", "external_process",
-           "mlp_policy", "model_system", "python_model", "train_system"]
+           "mlp_policy", "model_system", "python_model", "train_system", "quadcopter_problem"]
 
 
 def load_policy(path: str) -> np.ndarray:

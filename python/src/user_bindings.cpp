@@ -12,6 +12,7 @@
 #include "hygipo/linear_model.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/policy_file.hpp"
+#include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/settings_json.hpp"
 #include "hygipo/user_run.hpp"
 
@@ -235,6 +236,64 @@ py::dict train_system(std::shared_ptr<const NominalModel> nominal,
   return result;
 }
 
+/// The quadcopter benchmark of a config file (default: the spec) as generic pieces, so that it
+/// runs through train_system with its native nominal model or a re-expression of it (e.g.
+/// hygipo.quadcopter_casadi): f_A, f_R, the policy, the task, the samplers, the learner and
+/// trial settings, and the physical parameters f_A is built from (SI units).
+py::dict quadcopter_problem(const std::string& config_path) {
+  const quad::BenchmarkConfig c =
+      config_path.empty() ? quad::BenchmarkConfig{} : quad::load_config(config_path);
+  if (!c.task.training_waypoints.empty())
+    throw InputError("quadcopter_problem: fixed training waypoints (task.training_waypoints) are "
+                     "not supported; use the waypoint box");
+  const quad::Benchmark b = quad::make_benchmark(c);
+  const quad::QuadParams& q = c.nominal;
+  py::dict params;
+  params["mass"] = q.body.mass;                    // kg, f_A's rigid body
+  params["inertia"] = Vector(q.body.inertia);      // kg m², diag(J) in the body frame
+  params["gravity"] = q.body.gravity;              // m/s²
+  params["dt"] = q.dt;                             // s, one RK4 step
+  params["command_substeps"] = c.command_substeps; // RK4 steps per policy command (input held)
+  params["controller_mass"] = q.controller.mass;   // kg, m_c
+  params["kv"] = Vector(q.controller.kv);          // N s/m
+  params["kr"] = Vector(q.controller.kr);          // N m/rad
+  params["kw"] = Vector(q.controller.kw);          // N m s/rad
+  params["max_thrust_factor"] = q.controller.max_thrust_factor;
+  params["min_vertical_force_factor"] = q.controller.min_vertical_force_factor;
+  params["command_limit"] = q.controller.command_limit;  // m/s
+  params["real_mass_scale"] = c.real_mass_scale;
+  params["real_inertia_scale"] = c.real_inertia_scale;
+  py::dict task;
+  task["horizon"] = b.task.horizon;
+  task["initial_state"] = b.task.initial_state;
+  task["running_weight"] = b.task.running_weight;
+  task["terminal_weight"] = b.task.terminal_weight;
+  task["state_lower"] = b.task.state_lower;
+  task["state_upper"] = b.task.state_upper;
+  task["input_lower"] = b.task.input_lower;
+  task["input_upper"] = b.task.input_upper;
+  py::dict trial;
+  trial["updates"] = c.trial.updates;
+  trial["batch_size"] = c.trial.batch_size;
+  trial["test_count"] = c.trial.test_references;
+  trial["max_consecutive_failures"] = c.trial.max_consecutive_failures;
+  trial["seed"] = c.seed;
+  trial["trials"] = c.trials;
+  py::dict d;
+  d["nominal"] = std::const_pointer_cast<NominalModel>(b.nominal);
+  d["real_model"] = std::const_pointer_cast<NominalModel>(b.real_model);
+  d["real"] = std::const_pointer_cast<RealSystem>(b.real);
+  d["policy"] = std::const_pointer_cast<MlpPolicy>(b.policy);
+  d["training_references"] = std::const_pointer_cast<BoxReferenceSampler>(b.waypoints);
+  d["test_references"] = std::const_pointer_cast<BoxReferenceSampler>(b.test_waypoints);
+  d["task"] = task;
+  d["trial"] = trial;
+  d["learner_json"] = learner_settings_to_json(c.learner).dump();
+  d["params"] = params;
+  d["step_seconds"] = b.command_period;
+  return d;
+}
+
 }  // namespace
 
 void register_user_api(py::module_& m) {
@@ -339,4 +398,6 @@ void register_user_api(py::module_& m) {
         py::arg("description_json") = "{}", py::arg("out"), py::arg("resume") = false,
         py::arg("quiet") = true, py::arg("on_evaluation") = nullptr,
         "Trains an MLP policy on a user-defined system (hygipo.train_system).");
+  m.def("quadcopter_problem", &quadcopter_problem, py::arg("config_path") = "",
+        "The quadcopter benchmark of a config file as generic pieces for train_system.");
 }

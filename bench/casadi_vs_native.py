@@ -1,0 +1,97 @@
+"""Per-update cost of the quadcopter benchmark with f_A as CasADi-generated code
+(hygipo.quadcopter_casadi through hygipo.casadi_model) against the native templated C++ model
+with forward-mode AD (issue 11 item 4).
+
+Runs the same `--updates` updates of a config through hygipo.train_system with each nominal
+model (same seed, real system, policy, learner) for each thread count, and reports the median
+over updates of the metrics.csv timing columns; also times single f_A calls (step and
+linearize) from Python. Usage:
+
+    PYTHONPATH=python python bench/casadi_vs_native.py --config configs/paper_sim.json \
+        --updates 5 --threads 1 2
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+
+import numpy as np
+
+import hygipo
+from hygipo import quadcopter_casadi as qc
+
+COLUMNS = ["update_seconds", "linearization_seconds", "lifted_seconds", "qp_build_seconds",
+           "qp_solve_seconds", "check_seconds", "rollout_seconds"]
+
+
+def call_seconds(model, calls: int, seed: int = 0) -> dict:
+    """Mean wall time of one step / linearize call at hover-like states (µs, from Python)."""
+    rng = np.random.default_rng(seed)
+    xs = []
+    for _ in range(64):
+        x = np.zeros(18)
+        x[:3] = rng.uniform(0, 1, 3)
+        x[3:12] = np.eye(3).ravel()
+        x[12:] = rng.uniform(-0.5, 0.5, 6)
+        xs.append(x)
+    us = [rng.uniform(-1, 1, 3) for _ in range(64)]
+    out = {}
+    for what in ("step", "linearize"):
+        fn = getattr(model, what)
+        t0 = time.perf_counter()
+        for k in range(calls):
+            fn(xs[k % 64], us[k % 64])
+        out[what + "_us"] = 1e6 * (time.perf_counter() - t0) / calls
+    return out
+
+
+def run(model, problem, updates: int, threads: int, out: str) -> dict:
+    task, kwargs = qc.benchmark_training(problem)
+    kwargs.update(updates=updates, threads=threads)
+    r = hygipo.train_system(model, problem["policy"], problem["real"], task, out, **kwargs)
+    rows = [m for m in r["metrics"][0] if int(m["update"]) >= 1]
+    med = {c: statistics.median(float(m[c]) for m in rows) for c in COLUMNS if c in rows[0]}
+    med["theta"] = r["final_policies"][0]
+    med["distance"] = r["summary"]["evaluations"][-1]["terminal_distance"]["mean"]
+    return med
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default="configs/paper_sim.json")
+    ap.add_argument("--updates", type=int, default=5)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--flags", nargs="+", default=["-O2"],
+                    help="compiler flags of the generated code (casadi_model flags)")
+    ap.add_argument("--calls", type=int, default=20000, help="single-call timing repetitions")
+    a = ap.parse_args()
+    problem = hygipo.quadcopter_problem(a.config)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = qc.quadcopter_model(problem["params"], build_dir=os.path.join(tmp, "build"),
+                                  flags=tuple(a.flags))
+        models = {"native": problem["nominal"], "casadi": gen}
+        print(f"config {a.config}, {a.updates} updates, generated code flags {' '.join(a.flags)}")
+        for name, model in models.items():
+            c = call_seconds(model, a.calls)
+            print(f"  {name:7s} one call from Python: step {c['step_us']:.2f} µs, "
+                  f"linearize {c['linearize_us']:.2f} µs")
+        for threads in a.threads:
+            res = {name: run(model, problem, a.updates, threads,
+                             os.path.join(tmp, f"{name}_{threads}"))
+                   for name, model in models.items()}
+            n, c = res["native"], res["casadi"]
+            print(f"threads {threads}: final θ max |native − CasADi| = "
+                  f"{np.abs(n['theta'] - c['theta']).max():.3e}; test distance "
+                  f"{n['distance']:.6f} / {c['distance']:.6f} m")
+            print(f"  {'median over updates (s)':26s} {'native':>9s} {'casadi':>9s} {'ratio':>7s}")
+            for col in COLUMNS:
+                if col in n:
+                    ratio = c[col] / n[col] if n[col] > 0 else float("nan")
+                    print(f"  {col:26s} {n[col]:9.4f} {c[col]:9.4f} {ratio:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
