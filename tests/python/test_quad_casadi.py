@@ -91,21 +91,28 @@ def test_casadi_real_model_equals_the_native_real_model(problem, tmp_path):
         np.testing.assert_allclose(f_r.step(x, u), problem["real_model"].step(x, u), rtol=0, atol=TOL)
 
 
-@pytest.mark.parametrize("scale", [1.0, 4.0])
-def test_rollouts_of_a_fixed_policy_agree_over_the_horizon(problem, casadi_fa, scale):
-    # scale 4: a large θ whose commands saturate the clamp for much of the flight.
+@pytest.mark.parametrize("bias", [None, [3.0, -2.5, 0.5], [2.5, 2.5, 3.0]])
+def test_rollouts_of_a_fixed_policy_agree_over_the_horizon(problem, casadi_fa, bias):
+    # bias: added to the output layer's bias b3 (the last 3 entries of θ), so that the commands
+    # saturate the ±2 m/s clamp for most of the flight. (Not a large θ overall: with θ×3 the
+    # closed loop is so sensitive that the native model alone, started 1e-15 m apart, ends
+    # 1 m apart after 400 steps; such flights cannot agree to 1e-10 under any re-expression.)
     policy, t = problem["policy"], problem["task"]
-    theta = scale * policy.initial_parameters(3)
+    theta = policy.initial_parameters(3)
+    if bias is not None:
+        theta[-3:] += bias
     ref = np.zeros(18)
     ref[:3] = [0.8, 0.3, 0.9]
     native = _core.ModelRealSystem(problem["nominal"], 1e6)
     generated = _core.ModelRealSystem(casadi_fa, 1e6)
     xs_n, us_n = native.rollout(policy, theta, t["initial_state"], ref, t["horizon"])
     xs_c, us_c = generated.rollout(policy, theta, t["initial_state"], ref, t["horizon"])
+    clamped = np.mean(np.abs(us_n) > problem["params"]["command_limit"])
+    assert clamped > (0.5 if bias else -1)
     assert xs_n.shape == (t["horizon"] + 1, 18)
     diff = max(np.abs(xs_n - xs_c).max(), np.abs(us_n - us_c).max())
-    print(f"\nθ×{scale}: max |native − CasADi| over {t['horizon']} steps: {diff:.3e}; "
-          f"commands beyond the clamp: {np.mean(np.abs(us_n) > 2.0):.0%}; "
+    print(f"\nb3 + {bias}: max |native − CasADi| over {t['horizon']} steps: {diff:.3e}; "
+          f"commands beyond the clamp: {clamped:.0%}; "
           f"distance travelled {np.linalg.norm(xs_n[-1, :3] - xs_n[0, :3]):.2f} m")
     assert diff < TOL
     assert np.linalg.norm(xs_n[-1, :3] - xs_n[0, :3]) > 0.01  # the policy moved the quadcopter
@@ -131,9 +138,26 @@ def test_short_training_gives_the_same_learning_results(problem, casadi_fa, tmp_
         for k in a:
             if k in discrete or k.endswith("_seconds") or a[k] in ("", "nan"):
                 continue
-            x, y = float(a[k]), float(b[k])
+            try:
+                x, y = float(a[k]), float(b[k])
+            except ValueError:  # a text column (e.g. the QP status)
+                assert a[k] == b[k], k
+                continue
             rel = max(rel, abs(x - y) / max(abs(x), 1e-300))
-    print(f"\nfinal θ: max |native − CasADi| = {d_theta:.3e} (|θ|∞ = {np.abs(th_n).max():.3f}); "
+            if abs(x - y) > 1e-9 * max(abs(x), 1.0):
+                print(f"update {a['update']}: {k} native {x!r} CasADi {y!r}")
+    # The summary's per-evaluation means at full double precision (metrics.csv rounds to 10
+    # significant digits).
+    ev_n, ev_c = (runs[k]["summary"]["evaluations"] for k in ("native", "casadi"))
+    rel_summary = 0.0
+    for a, b in zip(ev_n, ev_c):
+        for k in ("learning_cost", "test_cost", "terminal_distance"):
+            if k in a:
+                x, y = a[k]["mean"], b[k]["mean"]
+                rel_summary = max(rel_summary, abs(x - y) / abs(x))
+    print(f"\nsummary means: max relative difference {rel_summary:.3e}")
+    assert rel_summary < 1e-11
+    print(f"final θ: max |native − CasADi| = {d_theta:.3e} (|θ|∞ = {np.abs(th_n).max():.3f}); "
           f"metrics max relative difference {rel:.3e}")
-    assert d_theta < 1e-9
+    assert d_theta < 1e-11
     assert rel < 1e-9
