@@ -8,13 +8,17 @@ over updates of the metrics.csv timing columns; also times single f_A calls (ste
 linearize) from Python. Usage:
 
     PYTHONPATH=python python bench/casadi_vs_native.py --config configs/paper_sim.json \
-        --updates 5 --threads 1 2
+        --updates 5 --threads 1 2 [--f-a-calls build/f_a_calls]
+
+(build/f_a_calls: the compile command is in docs/benchmarks.md.)
 """
 from __future__ import annotations
 
 import argparse
+import glob
 import os
 import statistics
+import subprocess
 import tempfile
 import time
 
@@ -67,6 +71,8 @@ def main() -> None:
     ap.add_argument("--flags", nargs="+", default=["-O2"],
                     help="compiler flags of the generated code (casadi_model flags)")
     ap.add_argument("--calls", type=int, default=20000, help="single-call timing repetitions")
+    ap.add_argument("--f-a-calls", default="",
+                    help="a build of bench/f_a_calls.cpp: also time single calls in C++")
     a = ap.parse_args()
     problem = hygipo.quadcopter_problem(a.config)
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,6 +84,11 @@ def main() -> None:
             c = call_seconds(model, a.calls)
             print(f"  {name:7s} one call from Python: step {c['step_us']:.2f} µs, "
                   f"linearize {c['linearize_us']:.2f} µs")
+        if a.f_a_calls:
+            lib = glob.glob(os.path.join(tmp, "build", "quad_fa-*", "libquad_fa.so"))[0]
+            r = subprocess.run([a.f_a_calls, lib, "quad_fa", str(a.calls)], check=True,
+                               capture_output=True, text=True)
+            print("  in C++ (best of 5 × --calls):\n" + "".join("    " + l + "\n" for l in r.stdout.splitlines()[:2]), end="")
         for threads in a.threads:
             res = {name: run(model, problem, a.updates, threads,
                              os.path.join(tmp, f"{name}_{threads}"))

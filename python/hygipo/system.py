@@ -75,7 +75,11 @@ def casadi_model(f, *, name: str = "hygipo_model", build_dir: str | None = None,
         raise InputError(f"casadi_model: {f.name()} maps {n} states to {f.size1_out(0)}; x_next needs {n}")
     if not name.isidentifier():
         raise InputError(f"casadi_model: name {name!r} must be a C identifier")
-    x, u = cs.MX.sym("x", n), cs.MX.sym("u", m)
+    # An SX function is inlined into SX outputs (one flat straight-line C function each, with
+    # the Jacobians' shared subexpressions; for the quadcopter ~2× faster than calling f and its
+    # Jacobian function from an MX wrapper); any other function is called from MX.
+    sym = cs.SX if f.is_a("SXFunction") else cs.MX
+    x, u = sym.sym("x", n), sym.sym("u", m)
     y = f(x, u)
     step = cs.Function(name + "_step", [x, u], [cs.densify(y)])
     lin = cs.Function(name + "_lin", [x, u],
