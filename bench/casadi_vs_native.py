@@ -53,14 +53,19 @@ def call_seconds(model, calls: int, seed: int = 0) -> dict:
 
 
 def run(model, problem, updates: int, threads: int, out: str) -> dict:
+    """One training run; its per-update timing rows (updates ≥ 1), final θ and test distance."""
     task, kwargs = qc.benchmark_training(problem)
     kwargs.update(updates=updates, threads=threads)
     r = hygipo.train_system(model, problem["policy"], problem["real"], task, out, **kwargs)
     rows = [m for m in r["metrics"][0] if int(m["update"]) >= 1]
-    med = {c: statistics.median(float(m[c]) for m in rows) for c in COLUMNS if c in rows[0]}
-    med["theta"] = r["final_policies"][0]
-    med["distance"] = r["summary"]["evaluations"][-1]["terminal_distance"]["mean"]
-    return med
+    return {"rows": rows, "theta": r["final_policies"][0],
+            "distance": r["summary"]["evaluations"][-1]["terminal_distance"]["mean"]}
+
+
+def medians(runs: list) -> dict:
+    """Median of each timing column over all updates of all repeats."""
+    rows = [m for r in runs for m in r["rows"]]
+    return {c: statistics.median(float(m[c]) for m in rows) for c in COLUMNS if c in rows[0]}
 
 
 def main() -> None:
@@ -68,6 +73,8 @@ def main() -> None:
     ap.add_argument("--config", default="configs/paper_sim.json")
     ap.add_argument("--updates", type=int, default=5)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="runs per model and thread count, alternating the models")
     ap.add_argument("--flags", nargs="+", default=["-O2"],
                     help="compiler flags of the generated code (casadi_model flags)")
     ap.add_argument("--calls", type=int, default=20000, help="single-call timing repetitions")
@@ -90,19 +97,23 @@ def main() -> None:
                                capture_output=True, text=True)
             print("  in C++ (best of 5 × --calls):\n" + "".join("    " + l + "\n" for l in r.stdout.splitlines()[:2]), end="")
         for threads in a.threads:
-            res = {name: run(model, problem, a.updates, threads,
-                             os.path.join(tmp, f"{name}_{threads}"))
-                   for name, model in models.items()}
-            n, c = res["native"], res["casadi"]
+            # Alternate the models, so that a change of the machine's load hits both alike.
+            res = {name: [] for name in models}
+            for rep in range(a.repeats):
+                for name, model in models.items():
+                    res[name].append(run(model, problem, a.updates, threads,
+                                         os.path.join(tmp, f"{name}_{threads}_{rep}")))
+            n, c = res["native"][0], res["casadi"][0]
             print(f"threads {threads}: final θ max |native − CasADi| = "
                   f"{np.abs(n['theta'] - c['theta']).max():.3e}; test distance "
                   f"{n['distance']:.6f} / {c['distance']:.6f} m")
-            print(f"  {'median over updates (s)':26s} {'native':>9s} {'casadi':>9s} {'ratio':>7s}")
+            n, c = medians(res["native"]), medians(res["casadi"])
+            print(f"  {'median over ' + str(a.repeats * a.updates) + ' updates (s)':26s} "
+                  f"{'native':>9s} {'casadi':>9s} {'ratio':>7s}")
             for col in COLUMNS:
                 if col in n:
                     ratio = c[col] / n[col] if n[col] > 0 else float("nan")
                     print(f"  {col:26s} {n[col]:9.4f} {c[col]:9.4f} {ratio:7.2f}")
-
 
 if __name__ == "__main__":
     main()

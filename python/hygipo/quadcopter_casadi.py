@@ -141,7 +141,8 @@ def quadcopter_model(params: Mapping[str, Any], **kw):
     casadi_model (name, build_dir, compiler, flags) pass through."""
     from .system import casadi_model
 
-    return casadi_model(quadcopter_function(params, name=kw.get("name", "quad_fa")), **kw)
+    kw.setdefault("name", "quad_fa")
+    return casadi_model(quadcopter_function(params, name=kw["name"]), **kw)
 
 
 def benchmark_training(problem: Mapping[str, Any]) -> tuple:
