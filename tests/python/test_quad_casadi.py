@@ -124,7 +124,13 @@ def test_short_training_gives_the_same_learning_results(problem, casadi_fa, tmp_
     runs = {name: hygipo.train_system(model, problem["policy"], problem["real"], task,
                                       str(tmp_path / name), **kwargs)
             for name, model in (("native", problem["nominal"]), ("casadi", casadi_fa))}
+    # The CLI's own code path (hygipo train) on the same config: train_system with the native
+    # model is that same experiment.
+    cli = hygipo.train(CONFIG, str(tmp_path / "cli"), trials=1, updates=2, threads=1,
+                       overrides=["experiment.test_waypoints=4"])
     th_n, th_c = (runs[k]["final_policies"][0] for k in ("native", "casadi"))
+    np.testing.assert_array_equal(cli["final_policies"][0], th_n)
+    assert cli["summary"]["evaluations"] == runs["native"]["summary"]["evaluations"]
     th_0 = problem["policy"].initial_parameters(kwargs["seed"])
     assert np.abs(th_n - th_0).max() > 1e-3  # the updates moved θ
     d_theta = np.abs(th_n - th_c).max()
