@@ -86,9 +86,12 @@ def test_casadi_real_model_equals_the_native_real_model(problem, tmp_path):
                                                      name="quad_fr"),
                               name="quad_fr", build_dir=str(tmp_path))
     rng = np.random.default_rng(12)
+    diff = 0.0
     for _ in range(20):
         x, u = random_state(rng, 1.0), rng.uniform(-3, 3, 3)
-        np.testing.assert_allclose(f_r.step(x, u), problem["real_model"].step(x, u), rtol=0, atol=TOL)
+        diff = max(diff, np.abs(f_r.step(x, u) - problem["real_model"].step(x, u)).max())
+    print(f"\nf_R: max |native − CasADi| over 20 (x, u): {diff:.3e}")
+    assert diff < TOL
 
 
 @pytest.mark.parametrize("bias", [None, [3.0, -2.5, 0.5], [2.5, 2.5, 3.0]])
