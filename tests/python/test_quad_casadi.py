@@ -94,6 +94,31 @@ def test_casadi_real_model_equals_the_native_real_model(problem, tmp_path):
     assert diff < TOL
 
 
+def test_held_commands_over_substeps_match_the_native_held_input_model(tmp_path):
+    # command_substeps = 4: f_A is 4 RK4 steps with the command held (native: HeldInputModel
+    # composing the 200 Hz Jacobians; CasADi: the composed expression differentiated).
+    config = tmp_path / "substeps.json"
+    config.write_text('{"simulation": {"command_substeps": 4}}')
+    problem = hygipo.quadcopter_problem(str(config))
+    assert problem["params"]["command_substeps"] == 4
+    # Evaluated by CasADi's own virtual machine: the generated C code of 4 substeps is ~1 MB
+    # and takes the compiler ~30 s (the compiled path is tested above at 1 substep).
+    f = qc.quadcopter_function(problem["params"])
+    xs, us = casadi.SX.sym("x", 18), casadi.SX.sym("u", 3)
+    y = f(xs, us)
+    lin = casadi.Function("lin", [xs, us], [y, casadi.jacobian(y, xs), casadi.jacobian(y, us)])
+    rng = np.random.default_rng(13)
+    diff = 0.0
+    for k in range(30):
+        x, u = random_state(rng, [0.2, 1.0][k % 2]), rng.uniform(-3, 3, 3)
+        ours = [np.array(casadi.densify(v)).reshape(s) for v, s in
+                zip(lin(x, u), [(18,), (18, 18), (18, 3)])]
+        diff = max(diff, *(np.abs(a - b).max() for a, b in
+                           zip(problem["nominal"].linearize(x, u), ours)))
+    print(f"\n4 substeps: max |native − CasADi| of (x_next, A, B): {diff:.3e}")
+    assert diff < TOL
+
+
 @pytest.mark.parametrize("bias", [None, [3.0, -2.5, 0.5], [2.5, 2.5, 3.0]])
 def test_rollouts_of_a_fixed_policy_agree_over_the_horizon(problem, casadi_fa, bias):
     # bias: added to the output layer's bias b3 (the last 3 entries of θ), so that the commands
