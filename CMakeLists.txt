@@ -68,7 +68,7 @@ set_target_properties(hygipo_quadcopter PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # The tool's commands as a library: the CLI (apps/main.cpp) and the Python module run the same code.
 add_library(hygipo_tool tool/src/train.cpp tool/src/run_dir.cpp tool/src/export.cpp tool/src/serve.cpp
-  tool/src/user_run.cpp)
+  tool/src/trial_loop.cpp tool/src/user_run.cpp)
 target_include_directories(hygipo_tool PUBLIC tool/include)
 target_link_libraries(hygipo_tool PUBLIC hygipo_quadcopter PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(hygipo_tool PRIVATE

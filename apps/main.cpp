@@ -92,6 +92,8 @@ int main(int argc, char** argv) {
                  "--set trust_region.model_check=false (repeatable)");
   t->add_flag("--quiet", train.quiet, "Print only errors and the final summary line");
   t->add_flag("--no-plots", train.no_plots, "Skip the PNG plots");
+  t->add_option("--export-qp", train.export_qp_dir,
+                "Write every update QP to DIR (solver-neutral; bench/peer_qp.py solves them)");
   t->add_option("--stop-after-updates", train.stop_after_updates,
                 "Stop after this many updates in this process (to test --resume)")
       ->check(integer_in(0, kMaxUpdates, "", "--stop-after-updates "))

@@ -21,6 +21,7 @@
 #include "hygipo/run_summary.hpp"
 #include "hygipo/mlp_policy.hpp"
 #include "hygipo/run_dir.hpp"
+#include "hygipo/trial_loop.hpp"
 
 namespace hygipo::app {
 
@@ -222,83 +223,55 @@ int run_train(const TrainOptions& o) {
 
 int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::Benchmark& bench,
              const TrainOptions& o, std::chrono::steady_clock::time_point t_start) {
-  std::vector<TrialState> states;
   int updates_this_process = 0;
-  for (int trial = 0; trial < cfg.trials; ++trial) {
-    const fs::path tdir = dir / ("trial_" + std::to_string(trial));
-    create_directories_or_explain(tdir.string());
-    const fs::path ckpt = tdir / "checkpoint.json";
-    TrialState s;
-    if (fs::exists(ckpt)) {
-      s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
-      // What the checkpoint reader cannot know: the run's network, references and seeds.
-      auto refuse = [&](const std::string& what) {
-        throw InputError("checkpoint " + ckpt.string() + ": " + what +
-                         "; restore the file from a backup or start a new run");
-      };
-      if (s.theta.size() != bench.policy->num_params())
-        refuse("theta has " + std::to_string(s.theta.size()) + " entries, the config's network needs " +
-               std::to_string(bench.policy->num_params()));
-      if (s.trial != trial) refuse("trial is " + std::to_string(s.trial) + ", expected " + std::to_string(trial));
-      if (s.seed != cfg.seed + static_cast<std::uint64_t>(trial))
-        refuse("seed " + std::to_string(s.seed) + " does not match the run's seed");
-      if (static_cast<int>(s.test_references.size()) != cfg.trial.test_references ||
-          s.test_references.front().size() != bench.policy->reference_dim())
-        refuse("test_references do not match the config (" + std::to_string(cfg.trial.test_references) +
-               " references of " + std::to_string(bench.policy->reference_dim()) + " entries)");
-      if (s.completed_updates > cfg.trial.updates)
-        refuse("completed_updates exceeds experiment.updates");
-      if (!(s.trust_radius >= cfg.learner.trust_region.min_radius &&
-            s.trust_radius <= cfg.learner.trust_region.max_radius))
-        refuse("trust_radius outside [trust_region.min_radius, trust_region.max_radius]");
-      // metrics.csv is derived from the checkpoint's history: rebuild it, so a kill between
-      // the checkpoint's rename and the metrics.csv write never leaves it a row short.
-      write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(s));
-    } else {
-      s = initial_trial_state(trial, cfg.seed + static_cast<std::uint64_t>(trial), *bench.policy,
-                              *bench.test_waypoints, cfg.trial.test_references,
-                              cfg.learner.trust_region);
-    }
-    set_interrupt_message(where_the_run_stands(dir, trial, cfg.trials, s.completed_updates,
-                                               cfg.trial.updates, fs::exists(ckpt)));
-    if (!s.finished()) {
-      TrialRunner trial_runner(bench.nominal, bench.policy, bench.real, bench.task,
-                               bench.waypoints, cfg.learner, cfg.trial);
-      trial_runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
-        // The trajectories first: once the checkpoint says "finished" they are never flown again.
-        if (st.finished()) write_test_trajectories(st, tests, bench, tdir);
-        write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
-        write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
-        set_interrupt_message(where_the_run_stands(dir, trial, cfg.trials, st.completed_updates,
-                                                   cfg.trial.updates, true));
-        const IterationMetrics& m = st.history.back();
-        if (!o.quiet) {
-          std::ostringstream line;
-          line << std::fixed << std::setprecision(4) << "[trial " << trial + 1 << "/" << cfg.trials
-               << "] update " << std::setw(3) << m.update << "/" << cfg.trial.updates
-               << "  samples " << std::setw(4) << m.samples << "  test distance "
-               << m.terminal_mean << " ± " << m.terminal_std << " m  test cost "
-               << std::setprecision(2) << m.test_cost;
-          if (m.update > 0)
-            line << "  radius " << std::setprecision(4) << m.update_summary.final_attempt().radius
-                 << "  " << format_seconds(m.update_summary.total_seconds) << "  ["
-                 << io::describe_update(m) << "]";
-          std::cout << line.str() << std::endl;
-        }
-        if (m.update > 0) ++updates_this_process;
-        if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
-            !st.finished())
-          throw StopRequested{};
-      });
-    }
-    if (!s.stop_message().empty())
-      std::cerr << "hygipo: trial " << trial << ": " << s.stop_message() << "\n";
-    write_trial_outputs(s, bench, tdir);
-    states.push_back(std::move(s));
-    if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates &&
-        trial + 1 < cfg.trials)
+  TrialLoop loop;
+  loop.nominal = bench.nominal;
+  loop.policy = bench.policy;
+  loop.real = bench.real;
+  loop.task = bench.task;
+  loop.training_references = bench.waypoints;
+  loop.test_references = bench.test_waypoints;
+  loop.learner = cfg.learner;
+  loop.trial = cfg.trial;
+  loop.seed = cfg.seed;
+  loop.trials = cfg.trials;
+  loop.export_qp_dir = o.export_qp_dir;
+  loop.write_test_trajectories = [&](const TrialState& st, const std::vector<Trajectory>& tests,
+                                     const fs::path& tdir) {
+    write_test_trajectories(st, tests, bench, tdir);
+  };
+  loop.write_trial_files = [&](const TrialState& st, const fs::path& tdir) {
+    if (!st.stop_message().empty())
+      std::cerr << "hygipo: trial " << st.trial << ": " << st.stop_message() << "\n";
+    write_trial_outputs(st, bench, tdir);
+  };
+  loop.before_trial = [&](int trial) {
+    if (trial > 0 && o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates)
       throw StopRequested{};
-  }
+  };
+  loop.on_progress = [&](int trial, int completed, bool saved) {
+    set_interrupt_message(
+        where_the_run_stands(dir, trial, cfg.trials, completed, cfg.trial.updates, saved));
+  };
+  loop.on_evaluation = [&](const TrialState& st) {
+    const IterationMetrics& m = st.history.back();
+    if (!o.quiet) {
+      std::ostringstream line;
+      line << std::fixed << std::setprecision(4) << "[trial " << st.trial + 1 << "/" << cfg.trials
+           << "] update " << std::setw(3) << m.update << "/" << cfg.trial.updates << "  samples "
+           << std::setw(4) << m.samples << "  test distance " << m.terminal_mean << " ± "
+           << m.terminal_std << " m  test cost " << std::setprecision(2) << m.test_cost;
+      if (m.update > 0)
+        line << "  radius " << std::setprecision(4) << m.update_summary.final_attempt().radius
+             << "  " << format_seconds(m.update_summary.total_seconds) << "  ["
+             << io::describe_update(m) << "]";
+      std::cout << line.str() << std::endl;
+    }
+    if (m.update > 0) ++updates_this_process;
+    if (o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates && !st.finished())
+      throw StopRequested{};
+  };
+  const std::vector<TrialState> states = run_trial_loop(dir, loop);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   const json summary = make_summary(states, cfg, wall);
   write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");

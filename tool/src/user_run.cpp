@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -15,6 +16,8 @@
 #include "hygipo/run_output.hpp"
 #include "hygipo/run_summary.hpp"
 #include "hygipo/settings_json.hpp"
+#include "hygipo/run_dir.hpp"
+#include "hygipo/trial_loop.hpp"
 
 namespace hygipo::app {
 
@@ -74,41 +77,7 @@ std::string references_csv(const std::vector<Vector>& refs) {
   return o.str();
 }
 
-/// What the checkpoint reader cannot know: this problem's network, references and seeds.
-void check_checkpoint_fits(const TrialState& s, const UserProblem& p, int trial,
-                           const fs::path& ckpt) {
-  auto refuse = [&](const std::string& what) {
-    throw InputError("checkpoint " + ckpt.string() + ": " + what +
-                     "; restore the file from a backup or start a new run");
-  };
-  if (s.theta.size() != p.policy->num_params())
-    refuse("theta has " + std::to_string(s.theta.size()) + " entries, the policy needs " +
-           std::to_string(p.policy->num_params()));
-  if (s.trial != trial) refuse("trial is " + std::to_string(s.trial) + ", expected " + std::to_string(trial));
-  if (s.seed != p.seed + static_cast<std::uint64_t>(trial)) refuse("seed does not match the run's seed");
-  if (static_cast<int>(s.test_references.size()) != p.trial.test_references)
-    refuse("it has " + std::to_string(s.test_references.size()) + " test references, the run " +
-           std::to_string(p.trial.test_references));
-  for (const auto& r : s.test_references)
-    if (r.size() != p.policy->reference_dim()) refuse("a test reference has the wrong size");
-  if (s.completed_updates > p.trial.updates) refuse("completed_updates exceeds the run's updates");
-  const auto& tr = p.learner.trust_region;
-  if (!(s.trust_radius >= tr.min_radius && s.trust_radius <= tr.max_radius))
-    refuse("trust_radius outside [min_radius, max_radius]");
-}
-
 }  // namespace
-
-QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state) {
-  return [dir, trial, &state](const QpSnapshot& snap) {
-    // The update being computed is the one after the completed ones.
-    const int update = state.completed_updates + 1;
-    const std::string name = "trial_" + std::to_string(trial) + "_update_" +
-                             std::to_string(update) + "_attempt_" + std::to_string(snap.attempt);
-    io::write_qp_snapshot((fs::path(dir) / name).string(), snap,
-                          {{"trial", trial}, {"update", update}});
-  };
-}
 
 void UserProblem::validate() const {
   if (!nominal) throw InputError("problem: no nominal model");
@@ -177,6 +146,7 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
   const fs::path dir = o.out_dir;
   if (dir.empty()) throw InputError("train_system: an output directory is required");
   const fs::path problem_file = dir / "problem.json";
+  std::optional<RunDirectory> claim;  // one process per run directory, held for the run
   if (o.resume) {
     if (!fs::exists(problem_file))
       throw InputError("resume " + dir.string() + ": no problem.json there (not a train_system run)");
@@ -188,58 +158,58 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
       throw InputError("resume " + dir.string() + ": the problem differs from the recorded one in " +
                        keys + "; resume with the same definition or start a new run");
     }
+    claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
     std::error_code ec;
     if (fs::exists(dir, ec) && !(fs::is_directory(dir, ec) && fs::is_empty(dir, ec)))
       throw InputError("output directory " + dir.string() +
                        " exists and is not empty; choose a new one, or pass resume=True to continue it");
-    fs::create_directories(dir);
-    write_text_file_atomic(problem_file.string(), record.dump(2) + "\n");
+    claim.emplace(RunDirectory::claim_new(dir.string()));
+    try {
+      write_text_file_atomic(problem_file.string(), record.dump(2) + "\n");
+    } catch (...) {
+      claim->abandon({"problem.json"});
+      throw;
+    }
   }
-  set_blas_threads(p.trial.threads);
+  use_single_threaded_blas();  // parallel over fixed panels instead: thread-count independent
 
-  std::vector<TrialState> done;
-  for (int trial = 0; trial < p.trials; ++trial) {
-    const fs::path tdir = dir / ("trial_" + std::to_string(trial));
-    fs::create_directories(tdir);
-    const fs::path ckpt = tdir / "checkpoint.json";
-    TrialState s;
-    if (fs::exists(ckpt)) {
-      s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
-      check_checkpoint_fits(s, p, trial, ckpt);
-    } else {
-      s = initial_trial_state(trial, p.seed + static_cast<std::uint64_t>(trial), *p.policy,
-                              *p.test_references, p.trial.test_references, p.learner.trust_region);
+  TrialLoop loop;
+  loop.nominal = p.nominal;
+  loop.policy = p.policy;
+  loop.real = p.real;
+  loop.task = p.task;
+  loop.training_references = p.training_references;
+  loop.test_references = p.test_references;
+  loop.learner = p.learner;
+  loop.trial = p.trial;
+  loop.seed = p.seed;
+  loop.trials = p.trials;
+  loop.export_qp_dir = o.export_qp_dir;
+  loop.write_test_trajectories = [&](const TrialState& st, const std::vector<Trajectory>& tests,
+                                     const fs::path& tdir) {
+    write_text_file_atomic((tdir / "test_trajectories.csv").string(),
+                           io::test_trajectories_csv(tests, *p.policy, st.theta, p.step_seconds,
+                                                     15, states, inputs));
+  };
+  loop.write_trial_files = [&](const TrialState& st, const fs::path& tdir) {
+    if (!st.stop_message().empty() && !o.quiet)
+      std::cerr << "hygipo: trial " << st.trial << ": " << st.stop_message() << "\n";
+    write_text_file_atomic((tdir / "test_references.csv").string(), references_csv(st.test_references));
+  };
+  loop.on_evaluation = [&](const TrialState& st) {
+    const IterationMetrics& m = st.history.back();
+    if (!o.quiet) {
+      std::ostringstream line;
+      line << "[trial " << st.trial + 1 << "/" << p.trials << "] update " << m.update << "/"
+           << p.trial.updates << "  samples " << m.samples << "  test distance "
+           << m.terminal_mean << " ± " << m.terminal_std << "  test cost " << m.test_cost;
+      if (m.update > 0) line << "  [" << io::describe_update(m) << "]";
+      std::cout << line.str() << std::endl;
     }
-    if (!s.finished()) {
-      TrialRunner runner(p.nominal, p.policy, p.real, p.task, p.training_references, p.learner,
-                         p.trial);
-      if (!o.export_qp_dir.empty()) runner.set_qp_observer(qp_exporter(o.export_qp_dir, trial, s));
-      runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
-        if (st.finished())
-          write_text_file_atomic((tdir / "test_trajectories.csv").string(),
-                                 io::test_trajectories_csv(tests, *p.policy, st.theta,
-                                                           p.step_seconds, 15, states, inputs));
-        write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
-        write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
-        const IterationMetrics& m = st.history.back();
-        if (!o.quiet) {
-          std::ostringstream line;
-          line << "[trial " << trial + 1 << "/" << p.trials << "] update " << m.update << "/"
-               << p.trial.updates << "  samples " << m.samples << "  test distance "
-               << m.terminal_mean << " ± " << m.terminal_std << "  test cost " << m.test_cost;
-          if (m.update > 0) line << "  [" << io::describe_update(m) << "]";
-          std::cout << line.str() << std::endl;
-        }
-        if (o.on_evaluation) o.on_evaluation(st);
-      });
-    }
-    if (!s.stop_message().empty() && !o.quiet)
-      std::cerr << "hygipo: trial " << trial << ": " << s.stop_message() << "\n";
-    write_policy_file((tdir / "final_policy.json").string(), *p.policy, s.theta);
-    write_text_file_atomic((tdir / "test_references.csv").string(), references_csv(s.test_references));
-    done.push_back(std::move(s));
-  }
+    if (o.on_evaluation) o.on_evaluation(st);
+  };
+  const std::vector<TrialState> done = run_trial_loop(dir, loop);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   json summary = io::summary_json(done, p.trial, wall);
   write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");

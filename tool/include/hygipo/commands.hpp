@@ -20,6 +20,7 @@ struct TrainOptions {
   bool quiet = false;
   bool no_plots = false;
   int stop_after_updates = -1;  ///< testing aid: stop the process after this many updates
+  std::string export_qp_dir;    ///< --export-qp: every update QP is written there
 };
 int run_train(const TrainOptions& o);
 /// run_train, mapping a requested stop (--stop-after-updates) to exit code 3.

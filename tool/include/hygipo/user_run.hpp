@@ -51,10 +51,6 @@ struct UserRunOptions {
   std::function<void(const TrialState&)> on_evaluation;
 };
 
-/// An observer that writes every QP of trial `trial` under `dir`, named by the update being
-/// computed (state.completed_updates + 1) and the attempt; `state` must outlive the observer.
-QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state);
-
 /// Runs (or continues) every trial and returns summary.json's content. Files: problem.json,
 /// trial_<t>/{checkpoint.json, metrics.csv, final_policy.json, test_references.csv,
 /// test_trajectories.csv}, summary.json (docs/formats.md).

@@ -1,0 +1,53 @@
+// The trials of a run directory, for any system: per trial, continue from its checkpoint
+// (validated against the run, metrics.csv rebuilt from it) or start fresh, run the TrialRunner
+// with a checkpoint and metrics.csv after every evaluation point, and write the trial's final
+// files. `hygipo train` (quadcopter) and `hygipo.train_system` (a user's system) both run it.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hygipo/experiment.hpp"
+#include "hygipo/mlp_policy.hpp"
+
+namespace hygipo::app {
+
+struct TrialLoop {
+  std::shared_ptr<const NominalModel> nominal;
+  std::shared_ptr<const MlpPolicy> policy;
+  std::shared_ptr<const RealSystem> real;
+  TaskSpec task;
+  std::shared_ptr<const ReferenceSampler> training_references, test_references;
+  LearnerSettings learner;
+  TrialSettings trial;
+  std::uint64_t seed = 0;  ///< trial t uses seed + t
+  int trials = 1;
+  /// Non-empty: every update QP goes there (io/include/hygipo/qp_export.hpp).
+  std::string export_qp_dir;
+
+  /// The final evaluation's scored test rollouts → trial_<t>/test_trajectories.csv (written
+  /// before the checkpoint that says "finished", so they are never flown again).
+  std::function<void(const TrialState&, const std::vector<Trajectory>&, const std::filesystem::path&)>
+      write_test_trajectories;
+  /// After a trial: its final files besides final_policy.json (e.g. the test references).
+  std::function<void(const TrialState&, const std::filesystem::path&)> write_trial_files;
+  /// After every evaluation point, once its checkpoint is on disk (printing, stopping).
+  std::function<void(const TrialState&)> on_evaluation;
+  /// Before each trial (after the previous one's files are written), e.g. to stop between trials.
+  std::function<void(int)> before_trial;
+  /// Before each trial and after each checkpoint: (trial, completed updates, checkpoint on
+  /// disk) — e.g. the message a signal prints.
+  std::function<void(int, int, bool)> on_progress;
+};
+
+/// Runs (or continues) every trial of `loop` in `dir` and returns their final states.
+std::vector<TrialState> run_trial_loop(const std::filesystem::path& dir, const TrialLoop& loop);
+
+/// QP observer writing every QP of trial `trial` under `dir` as
+/// trial_<t>_update_<u>_attempt_<a> (u = state.completed_updates + 1); `state` must outlive it.
+QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state);
+
+}  // namespace hygipo::app

@@ -1,0 +1,88 @@
+#include "hygipo/trial_loop.hpp"
+
+#include "hygipo/io.hpp"
+#include "hygipo/policy_file.hpp"
+#include "hygipo/qp_export.hpp"
+#include "hygipo/run_output.hpp"
+
+namespace hygipo::app {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+/// What the checkpoint reader cannot know: this run's network, references, seeds and limits.
+void check_checkpoint_fits(const TrialState& s, const TrialLoop& l, int trial, const fs::path& ckpt) {
+  auto refuse = [&](const std::string& what) {
+    throw InputError("checkpoint " + ckpt.string() + ": " + what +
+                     "; restore the file from a backup or start a new run");
+  };
+  if (s.theta.size() != l.policy->num_params())
+    refuse("theta has " + std::to_string(s.theta.size()) + " entries, the run's network needs " +
+           std::to_string(l.policy->num_params()));
+  if (s.trial != trial) refuse("trial is " + std::to_string(s.trial) + ", expected " + std::to_string(trial));
+  if (s.seed != l.seed + static_cast<std::uint64_t>(trial))
+    refuse("seed " + std::to_string(s.seed) + " does not match the run's seed");
+  bool refs_fit = static_cast<int>(s.test_references.size()) == l.trial.test_references;
+  for (const auto& r : s.test_references) refs_fit = refs_fit && r.size() == l.policy->reference_dim();
+  if (!refs_fit)
+    refuse("test_references do not match the run (" + std::to_string(l.trial.test_references) +
+           " references of " + std::to_string(l.policy->reference_dim()) + " entries)");
+  if (s.completed_updates > l.trial.updates) refuse("completed_updates exceeds the run's updates");
+  const auto& tr = l.learner.trust_region;
+  if (!(s.trust_radius >= tr.min_radius && s.trust_radius <= tr.max_radius))
+    refuse("trust_radius outside [trust_region.min_radius, trust_region.max_radius]");
+}
+
+}  // namespace
+
+QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& state) {
+  return [dir, trial, &state](const QpSnapshot& snap) {
+    const int update = state.completed_updates + 1;
+    const std::string name = "trial_" + std::to_string(trial) + "_update_" +
+                             std::to_string(update) + "_attempt_" + std::to_string(snap.attempt);
+    io::write_qp_snapshot((fs::path(dir) / name).string(), snap,
+                          {{"trial", trial}, {"update", update}});
+  };
+}
+
+std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) {
+  std::vector<TrialState> states;
+  for (int trial = 0; trial < l.trials; ++trial) {
+    if (l.before_trial) l.before_trial(trial);
+    const fs::path tdir = dir / ("trial_" + std::to_string(trial));
+    create_directories_or_explain(tdir.string());
+    const fs::path ckpt = tdir / "checkpoint.json";
+    TrialState s;
+    const bool resumed = fs::exists(ckpt);
+    if (resumed) {
+      s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
+      check_checkpoint_fits(s, l, trial, ckpt);
+      // metrics.csv is derived from the checkpoint's history: rebuild it, so a kill between
+      // the checkpoint's rename and the metrics.csv write never leaves it a row short.
+      write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(s));
+    } else {
+      s = initial_trial_state(trial, l.seed + static_cast<std::uint64_t>(trial), *l.policy,
+                              *l.test_references, l.trial.test_references, l.learner.trust_region);
+    }
+    if (l.on_progress) l.on_progress(trial, s.completed_updates, resumed);
+    if (!s.finished()) {
+      TrialRunner runner(l.nominal, l.policy, l.real, l.task, l.training_references, l.learner,
+                         l.trial);
+      if (!l.export_qp_dir.empty()) runner.set_qp_observer(qp_exporter(l.export_qp_dir, trial, s));
+      runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
+        if (st.finished() && l.write_test_trajectories) l.write_test_trajectories(st, tests, tdir);
+        write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
+        write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
+        if (l.on_progress) l.on_progress(trial, st.completed_updates, true);
+        if (l.on_evaluation) l.on_evaluation(st);
+      });
+    }
+    write_policy_file((tdir / "final_policy.json").string(), *l.policy, s.theta);
+    if (l.write_trial_files) l.write_trial_files(s, tdir);
+    states.push_back(std::move(s));
+  }
+  return states;
+}
+
+}  // namespace hygipo::app
