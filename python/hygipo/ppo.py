@@ -17,16 +17,22 @@ Presets (``PRESETS``; single settings can be overridden with --gamma, --gae-lamb
   a long discount and GAE window), with values chosen on the tuning seeds 100 and 101 (never a
   table seed), see docs/baselines.md.
 
-Resumable: rerunning the same command continues from the last saved snapshot; a resume with
-other settings is refused. SB3 learns in whole rollouts of n_steps·n_envs steps, so a budget of
+Snapshots do not perturb the training: the global RNG states (random, numpy, torch) are
+restored after each snapshot's load and evaluation, so a run's training does not depend on its
+--budgets schedule. Resumable: rerunning the same command continues from the last saved
+snapshot (``PPO.load`` then seeds the RNGs anew and the episode in progress is not saved, so a
+resumed run is not bit-identical to an uninterrupted one); a resume with other settings is
+refused. SB3 learns in whole rollouts of n_steps·n_envs steps, so a budget of
 B episodes runs the smallest multiple of 2048 steps ≥ 400·B (40,960 / 401,408 / 4,001,792
 steps); the actual count is recorded.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import random
 import time
 
 import numpy as np
@@ -122,6 +128,23 @@ def _stats_path(run_dir: str, budget: int) -> str:
     return os.path.join(run_dir, f"vecnormalize_{budget}.pkl")
 
 
+@contextlib.contextmanager
+def preserved_rng_state():
+    """Restores the global RNG streams of Python's ``random``, numpy and torch on exit.
+
+    ``PPO.load`` re-seeds all three with the saved model's seed (SB3's ``_setup_model`` calls
+    ``set_random_seed``); around a snapshot's load and evaluation this keeps the training's
+    streams as they were, so a run does not depend on its snapshot schedule (--budgets)."""
+    import torch
+    states = (random.getstate(), np.random.get_state(), torch.get_rng_state())
+    try:
+        yield
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        torch.set_rng_state(states[2])
+
+
 def load_snapshot(run_dir: str, budget: int):
     """(model, frozen normalizer or None) of a saved snapshot, for evaluation and plots."""
     from stable_baselines3 import PPO
@@ -210,18 +233,19 @@ def run(variant: str, seed: int, out: str, budgets: list[int], n_envs: int = 1,
         model.save(snap)
         if use_norm:
             env.save(_stats_path(run_dir, budget))
-        if use_norm:
-            # Evaluate what was saved (statistics frozen), exactly as a later reader sees it.
-            # NB: PPO.load builds a policy and so draws from torch's global RNG; the training
-            # after this snapshot therefore depends on the snapshot schedule (--budgets).
-            # Kept for the tuned runs of docs/data/sweeps (issue 12), which were made so.
-            eval_model, normalizer = load_snapshot(run_dir, budget)
-        else:  # the live model: snapshots do not perturb the training (the faithful runs)
-            eval_model, normalizer = model, None
+        # Normalized runs evaluate what was saved (statistics frozen), exactly as a later
+        # reader sees it; PPO.load re-seeds the global RNGs, so their states are restored
+        # afterwards and the training does not depend on the snapshot schedule (--budgets).
+        # Unnormalized runs evaluate the live model (identical to the saved one).
+        with preserved_rng_state():
+            if use_norm:
+                eval_model, normalizer = load_snapshot(run_dir, budget)
+            else:
+                eval_model, normalizer = model, None
+            evaluation = evaluate(eval_model, waypoints, normalizer)
         result = {"samples": budget, "timesteps": int(model.num_timesteps),
                   "episodes": int(model.num_timesteps) / EPISODE_STEPS,
-                  "wall_seconds": time.time() - t_start,
-                  **evaluate(eval_model, waypoints, normalizer)}
+                  "wall_seconds": time.time() - t_start, **evaluation}
         progress["snapshots"].append(result)
         tmp = progress_path + ".tmp"
         with open(tmp, "w") as f:

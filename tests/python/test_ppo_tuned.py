@@ -83,3 +83,46 @@ def test_faithful_snapshots_do_not_perturb_the_training(tmp_path):
     pa = ppo.load_snapshot(str(tmp_path / "a" / "ideal_seed5"), 10)[0].policy.state_dict()
     pb = ppo.load_snapshot(str(tmp_path / "b" / "ideal_seed5"), 10)[0].policy.state_dict()
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
+
+
+def test_normalized_snapshots_do_not_perturb_the_training(tmp_path):
+    """A normalized run evaluates each snapshot from its saved files (PPO.load re-seeds the
+    global RNGs); the training must not depend on the snapshot schedule (--budgets)."""
+    import random
+
+    import torch
+    torch.manual_seed(123)
+    np.random.seed(123)
+    random.seed(123)
+    a = ppo.run("robust", 6, str(tmp_path / "a"), [5, 10, 15], n_envs=2, preset="tuned",
+                test_waypoints=2)
+    b = ppo.run("robust", 6, str(tmp_path / "b"), [15], n_envs=2, preset="tuned",
+                test_waypoints=2)
+    assert [s["timesteps"] for s in a["snapshots"]] == [2048, 4096, 6144]
+    assert b["snapshots"][0]["timesteps"] == 6144
+    pa = ppo.load_snapshot(str(tmp_path / "a" / "robust_seed6"), 15)[0].policy.state_dict()
+    pb = ppo.load_snapshot(str(tmp_path / "b" / "robust_seed6"), 15)[0].policy.state_dict()
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    na = ppo.load_snapshot(str(tmp_path / "a" / "robust_seed6"), 15)[1]
+    nb = ppo.load_snapshot(str(tmp_path / "b" / "robust_seed6"), 15)[1]
+    assert np.array_equal(na.obs_rms.mean, nb.obs_rms.mean)
+    assert np.array_equal(na.ret_rms.var, nb.ret_rms.var)
+    assert a["snapshots"][2]["terminal_distance_per_waypoint"] == \
+        b["snapshots"][0]["terminal_distance_per_waypoint"]
+
+
+def test_snapshot_evaluation_restores_the_global_rng_streams(tmp_path):
+    import random
+
+    import torch
+    ppo.run("ideal", 7, str(tmp_path), [5], n_envs=2, preset="tuned", test_waypoints=1)
+    torch.manual_seed(1)
+    np.random.seed(2)
+    random.seed(3)
+    before = (torch.get_rng_state().clone(), np.random.get_state()[1].copy(), random.getstate())
+    with ppo.preserved_rng_state():
+        ppo.load_snapshot(str(tmp_path / "ideal_seed7"), 5)
+        torch.rand(3), np.random.rand(3), random.random()
+    assert torch.equal(torch.get_rng_state(), before[0])
+    assert np.array_equal(np.random.get_state()[1], before[1])
+    assert random.getstate() == before[2]
