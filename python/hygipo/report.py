@@ -3,6 +3,7 @@
     python -m hygipo.report --ppo docs/data/ppo --hygipo-summary docs/data/paper_sim_summary.json \\
         --hygipo-policy docs/data/hygipo_trial0_final_policy.json --out docs \\
         [--ppo-tuned DIR] [--perfect-summary S] [--classical R] [--nominal-only R]
+    python -m hygipo.report --tuning docs/data/sweeps/tuning_v2   # the PPO tuning table
 
 prints the Markdown Table I (terminal distance, mean ± population std across seeds/trials of
 the per-seed means over HyGIPO trial s's 50 test waypoints on f_R; the paper's values beside)
@@ -258,6 +259,67 @@ def figure(ppo_dir: str, hygipo_policy: str, path: str, ppo_tuned: str | None = 
     plt.close(fig)
 
 
+TUNING_KEYS = ("learning_rate", "gae_lambda", "gamma", "normalize")
+
+
+def tuning_points(sweep_dirs, budgets=(100, 1000)) -> list[dict]:
+    """The PPO tuning runs under ``sweep_dirs`` (``**/progress.json``, any depth), grouped by
+    setting: [{"setting": {lr, λ, γ, normalize}, "runs": [{"seed", "dir", budget: (mean, std),
+    "wall_seconds"}], "mean": {budget: mean over the seeds that reached it}}]."""
+    groups: dict = {}
+    for root in sweep_dirs:
+        for path in sorted(glob.glob(os.path.join(root, "**", "progress.json"), recursive=True)):
+            with open(path) as f:
+                p = json.load(f)
+            setting = tuple((k, p["settings"][k]) for k in TUNING_KEYS)
+            run = {"seed": p["seed"], "dir": os.path.dirname(path), "wall_seconds": None}
+            for snap in p["snapshots"]:
+                if snap["samples"] in budgets:
+                    run[snap["samples"]] = (snap["terminal_distance"]["mean"],
+                                            snap["terminal_distance"]["std"])
+            status = os.path.join(os.path.dirname(os.path.dirname(path)), "status.json")
+            if os.path.exists(status):
+                with open(status) as f:
+                    run["wall_seconds"] = json.load(f).get("wall_seconds")
+            groups.setdefault(setting, []).append(run)
+    points = []
+    for setting, runs in groups.items():
+        runs.sort(key=lambda r: r["seed"])
+        means = {b: float(np.mean([r[b][0] for r in runs])) for b in budgets
+                 if runs and all(b in r for r in runs)}
+        points.append({"setting": dict(setting), "runs": runs, "mean": means})
+    points.sort(key=lambda q: (-q["setting"]["learning_rate"], -q["setting"]["gae_lambda"]))
+    return points
+
+
+def tuning_winner(points: list[dict], seeds, budget: int = 1000) -> dict | None:
+    """The rule: the lowest mean ``budget``-sample terminal distance over the tuning ``seeds``,
+    among the settings that reached ``budget`` on every one of them (None if none did)."""
+    seeds = set(seeds)
+    complete = [q for q in points if {r["seed"] for r in q["runs"] if budget in r} >= seeds]
+    if not complete:
+        return None
+
+    def score(q):
+        return float(np.mean([r[budget][0] for r in q["runs"] if r["seed"] in seeds]))
+    return min(complete, key=score)
+
+
+def tuning_markdown(points: list[dict], budgets=(100, 1000), winner: dict | None = None) -> str:
+    head = "| tuning seed | lr | λ | " + " | ".join(f"{b} samples" for b in budgets) + " | wall |"
+    lines = [head, "|---" * (4 + len(budgets)) + "|"]
+    for q in points:
+        lr, lam = q["setting"]["learning_rate"], q["setting"]["gae_lambda"]
+        for r in q["runs"]:
+            cells = [f"{r[b][0]:.3f} ± {r[b][1]:.3f}" if b in r else "not run" for b in budgets]
+            wall = f"{r['wall_seconds']:.0f} s" if r["wall_seconds"] is not None else "–"
+            lines.append(f"| {r['seed']} | {lr:g} | {lam:g} | " + " | ".join(cells) + f" | {wall} |")
+        mark = "**" if q is winner else ""
+        cells = [f"{mark}{q['mean'][b]:.3f}{mark}" if b in q["mean"] else "–" for b in budgets]
+        lines.append(f"| {mark}mean, lr {lr:g}, λ {lam:g}{mark} | | | " + " | ".join(cells) + " | |")
+    return "\n".join(lines)
+
+
 def _load(path: str | None):
     if not path:
         return None
@@ -267,17 +329,36 @@ def _load(path: str | None):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Table I, Fig. 3 and learning curves of the comparison")
-    p.add_argument("--ppo", required=True, help="faithful PPO runs (searched recursively)")
+    p.add_argument("--tuning", action="append", default=[],
+                   help="PPO tuning sweep directory (repeatable): print the tuning table and the "
+                        "winner by the rule (lowest mean 1000-sample distance over --tuning-seeds)")
+    p.add_argument("--tuning-seeds", default="100,101")
+    p.add_argument("--ppo", help="faithful PPO runs (searched recursively)")
     p.add_argument("--ppo-tuned", help="tuned PPO runs (searched recursively)")
     p.add_argument("--seeds", default="0,1,2", help="PPO seeds of the table")
-    p.add_argument("--hygipo-summary", required=True)
-    p.add_argument("--hygipo-policy", required=True)
+    p.add_argument("--hygipo-summary")
+    p.add_argument("--hygipo-policy")
     p.add_argument("--perfect-summary", help="summary.json of HyGIPO with f_A = f_R")
     p.add_argument("--classical", help="result.json of hygipo.baselines classical")
     p.add_argument("--nominal-only", help="result.json of hygipo.baselines nominal-only")
-    p.add_argument("--out", required=True, help="docs directory (the figures go to img/)")
+    p.add_argument("--out", help="docs directory (the figures go to img/)")
     p.add_argument("--no-figures", action="store_true")
     a = p.parse_args(argv)
+    if a.tuning:
+        tseeds = [int(s) for s in a.tuning_seeds.split(",")]
+        points = tuning_points(a.tuning)
+        win = tuning_winner(points, tseeds)
+        print(tuning_markdown(points, winner=win))
+        if win:
+            print(f"\nwinner (lowest mean 1000-sample distance over seeds {tseeds}): "
+                  + ", ".join(f"{k} {v}" for k, v in win["setting"].items()))
+        else:
+            print("\nno setting reached 1000 samples on every tuning seed")
+        if not a.ppo:
+            return 0
+    missing = [o for o in ("ppo", "hygipo_summary", "hygipo_policy", "out") if not getattr(a, o)]
+    if missing:
+        p.error("the table needs " + ", ".join("--" + m.replace("_", "-") for m in missing))
     seeds = tuple(int(s) for s in a.seeds.split(","))
     hygipo = _load(a.hygipo_summary)
     perfect, classical, nominal = _load(a.perfect_summary), _load(a.classical), _load(a.nominal_only)

@@ -126,3 +126,36 @@ def test_snapshot_evaluation_restores_the_global_rng_streams(tmp_path):
     assert torch.equal(torch.get_rng_state(), before[0])
     assert np.array_equal(np.random.get_state()[1], before[1])
     assert random.getstate() == before[2]
+
+
+def test_tuning_winner_is_the_lowest_mean_1000_sample_distance_over_the_tuning_seeds(tmp_path):
+    from hygipo import report
+
+    def write(job, seed, lr, lam, dists):
+        d = tmp_path / job / f"ideal_seed{seed}"
+        d.mkdir(parents=True)
+        settings = dict(ppo.settings_for("tuned", learning_rate=lr, gae_lambda=lam))
+        snaps = [{"samples": b, "timesteps": 0,
+                  "terminal_distance": {"mean": m, "std": 0.1}} for b, m in dists.items()]
+        (d / "progress.json").write_text(json.dumps(
+            {"variant": "ideal", "seed": seed, "settings": settings, "snapshots": snaps}))
+        (tmp_path / job / "status.json").write_text(json.dumps({"wall_seconds": 12.0}))
+
+    # lr 1e-3: best single seed (0.2) but worse mean (0.2 + 1.0) / 2 = 0.6
+    write("a100", 100, 1e-3, 0.99, {100: 0.1, 1000: 0.2})
+    write("a101", 101, 1e-3, 0.99, {100: 0.1, 1000: 1.0})
+    # lr 3e-4: mean 0.5, the winner
+    write("b100", 100, 3e-4, 0.99, {100: 2.0, 1000: 0.4})
+    write("b101", 101, 3e-4, 0.99, {100: 2.0, 1000: 0.6})
+    # λ 0.98: lowest at 1000 on seed 100 but not run to 1000 on seed 101: not eligible
+    write("c100", 100, 3e-4, 0.98, {100: 0.1, 1000: 0.05})
+    write("c101", 101, 3e-4, 0.98, {100: 0.1})
+    points = report.tuning_points([str(tmp_path)])
+    assert len(points) == 3
+    win = report.tuning_winner(points, [100, 101])
+    assert win["setting"]["learning_rate"] == 3e-4 and win["setting"]["gae_lambda"] == 0.99
+    assert win["mean"][1000] == pytest.approx(0.5)
+    assert report.tuning_winner(points, [100]) ["setting"]["gae_lambda"] == 0.98
+    assert report.tuning_winner(points, [102]) is None
+    text = report.tuning_markdown(points, winner=win)
+    assert "**mean, lr 0.0003, λ 0.99**" in text and "not run" in text and "12 s" in text
