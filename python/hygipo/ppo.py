@@ -49,9 +49,10 @@ NORMALIZE = {"none": (False, False), "obs": (True, False), "reward": (False, Tru
 PRESETS = {
     # The spec's PPO (§7): SB3 defaults except lr 1e-3.
     "faithful": {"gamma": 0.99, "gae_lambda": 0.95, "learning_rate": 1e-3, "normalize": "none"},
-    # RL-Zoo style for continuous control; grid and its results on seeds 100, 101 in
-    # docs/baselines.md ("Tuning").
-    "tuned": {"gamma": 0.999, "gae_lambda": 0.99, "learning_rate": 1e-3,
+    # RL-Zoo style for continuous control; lr and λ are the winner of the tuning grid on the
+    # tuning seeds 100, 101 (docs/data/sweeps/tuning_v2; docs/baselines.md, "The tuned PPO
+    # preset"), chosen by the lowest mean 1000-sample terminal distance.
+    "tuned": {"gamma": 0.999, "gae_lambda": 0.99, "learning_rate": 3e-4,
               "normalize": "obs+reward"},
 }
 SETTING_KEYS = ("gamma", "gae_lambda", "learning_rate", "normalize", "log_std_init", "n_envs")
