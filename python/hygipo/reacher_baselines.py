@@ -66,7 +66,7 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
     },
     "sac": {
         "source": (f"{ZOO}/hyperparams/sac.yml  (`# === Mujoco Envs ===`, anchor "
-                   "`HalfCheetah-v4: &mujoco-defaults`; no MuJoCo Reacher entry exists)"),
+                   "`HalfCheetah-v4: &mujoco-defaults`, lines 196-201; no MuJoCo Reacher entry exists)"),
         "zoo": {"n_timesteps": 1e6, "policy": "MlpPolicy", "learning_starts": 10000},
         "notes": ("Zoo's generic MuJoCo SAC setting; the rest are SB3 2.4.1 SAC defaults: lr 3e-4, "
                   "buffer_size 1e6, batch_size 256, tau 0.005, gamma 0.99, train_freq 1, "
@@ -348,8 +348,19 @@ def write_summary(root: str, markdown: str | None = None) -> str:
         w.writeheader()
         w.writerows(rows)
     md = summary_markdown(root)
-    with open(markdown or os.path.join(root, "summary.md"), "w") as f:
+    with open(os.path.join(root, "summary.md"), "w") as f:
         f.write(md)
+    if markdown:
+        # replace the table between the markers of an existing page, or write a new file
+        begin, end = "<!-- reacher-summary:begin -->", "<!-- reacher-summary:end -->"
+        text = open(markdown).read() if os.path.exists(markdown) else ""
+        if begin in text and end in text:
+            head, rest = text.split(begin, 1)
+            text = head + begin + "\n" + md + end + rest.split(end, 1)[1]
+        else:
+            text = md
+        with open(markdown, "w") as f:
+            f.write(text)
     return md
 
 
@@ -367,7 +378,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="SAC only: override the Zoo's learning_starts (ablation)")
     ap.add_argument("--summarize", metavar="ROOT",
                     help="collect ROOT/**/result.json into ROOT/summary.{md,csv} and print it")
-    ap.add_argument("--markdown", help="with --summarize: where to write the markdown table")
+    ap.add_argument("--markdown", help="with --summarize: also put the table into this file "
+                    "(between its reacher-summary markers if it has them)")
     a = ap.parse_args(argv)
     if a.summarize:
         print(write_summary(a.summarize, a.markdown), end="")
