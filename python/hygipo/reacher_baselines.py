@@ -315,7 +315,9 @@ def collect(root: str) -> list[dict]:
                          "return_mean": v["return_mean"],
                          "final_distance_mean": v["final_distance_mean"],
                          "final_distance_median": v.get("final_distance_median"),
-                         "train_wall_s": v["train_wall_s"], "path": os.path.relpath(p, root)})
+                         "train_wall_s": v["train_wall_s"], "complete": r.get("complete"),
+                         "path": os.path.relpath(p, root),
+                         "_final_distances": v["final_distances"]})
     return rows
 
 
@@ -326,23 +328,25 @@ def summary_markdown(root: str) -> str:
     for r in rows:
         groups.setdefault((r["variant"], r["episodes"]), []).append(r)
     lines = ["| method | episodes | env steps | seeds | return (mean ± std over seeds) "
-             "| final distance [m] (mean ± std over seeds) | per-seed returns | train wall [s] |",
-             "|---|---:|---:|---:|---:|---:|---|---:|"]
+             "| final distance [m] (mean ± std over seeds) | final distance median [m] "
+             "(all episodes) | per-seed returns | train wall [s] |",
+             "|---|---:|---:|---:|---:|---:|---:|---|---:|"]
     for (variant, e) in sorted(groups, key=lambda k: (k[0], k[1])):
         g = sorted(groups[(variant, e)], key=lambda r: r["seed"])
         ret = np.array([r["return_mean"] for r in g])
         dist = np.array([r["final_distance_mean"] for r in g])
         wall = np.mean([r["train_wall_s"] for r in g])
+        med = float(np.median(np.concatenate([r["_final_distances"] for r in g])))
         per = ", ".join(f"{r['seed']}: {r['return_mean']:.2f}" for r in g)
         lines.append(f"| {variant} | {e} | {g[0]['env_steps']} | {len(g)} | "
                      f"{ret.mean():.2f} ± {ret.std():.2f} | {dist.mean():.4f} ± {dist.std():.4f} | "
-                     f"{per} | {wall:.0f} |")
+                     f"{med:.4f} | {per} | {wall:.0f} |")
     return "\n".join(lines) + "\n"
 
 
 def write_summary(root: str, markdown: str | None = None) -> str:
     import csv
-    rows = collect(root)
+    rows = [{k: v for k, v in r.items() if not k.startswith("_")} for r in collect(root)]
     with open(os.path.join(root, "summary.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0].keys()) if rows else ["variant"])
         w.writeheader()
