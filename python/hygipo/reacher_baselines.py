@@ -219,6 +219,7 @@ def run(algo: str, seed: int, episodes: Sequence[int], out: str, eval_episodes: 
     else:
         model = SAC("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
     eval_env = gym.make(ENV_ID)
+    name = algo if learning_starts is None else f"{algo}-ls{learning_starts}"
     evals: dict[int, dict[str, Any]] = {}
     t0 = time.perf_counter()
     eval_time = [0.0]
@@ -237,7 +238,7 @@ def run(algo: str, seed: int, episodes: Sequence[int], out: str, eval_episodes: 
                     "gradient_updates": int(model._n_updates),
                     "train_wall_s": time.perf_counter() - t0 - eval_time[0]})
         evals[e] = res
-        log(f"[{algo} seed {seed}] {e} episodes ({steps} steps): return {res['return_mean']:.3f} "
+        log(f"[{name} seed {seed}] {e} episodes ({steps} steps): return {res['return_mean']:.3f} "
             f"± {res['return_std']:.3f}, final distance {res['final_distance_mean']:.4f} "
             f"± {res['final_distance_std']:.4f}  (train wall {res['train_wall_s']:.1f} s)")
         _write(out, _result(algo, seed, budgets, eval_seeds, learning_starts, evals, t0,
