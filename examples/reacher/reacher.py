@@ -22,6 +22,8 @@ one-step prediction of the literal no-armature model along a measured episode gr
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 import hygipo
@@ -34,10 +36,12 @@ HORIZON = 50                  # Reacher-v5 episode length
 TARGET_RADIUS = 0.2           # Gymnasium samples targets uniformly in the disc |g| < 0.2
 
 
-def arm_dynamics(cs, gear: float, armature: float, damping: float):
-    """CasADi Function (x, a) → x_next of the nominal arm (see module doc)."""
-    x, a = cs.SX.sym("x", 8), cs.SX.sym("a", 2)
-    a_c = cs.fmin(cs.fmax(a, -1.0), 1.0)
+def arm_dynamics(cs, gear: float, armature: float, damping: float, scales=None):
+    """CasADi Function (x, u) → x_next of the nominal arm (see module doc), in the learner's
+    scaled coordinates (``Scales``; the default is physical units and u = a)."""
+    sc = scales or Scales()
+    x, u = cs.SX.sym("x", 8), cs.SX.sym("u", 2)
+    a_c = cs.fmin(cs.fmax(sc.action * u, -1.0), 1.0)
 
     def accel(q, qd):
         # Rod k: mass m, COM at l/2, I_c = m l²/12; the tip mass sits at the end of link 1.
@@ -64,7 +68,7 @@ def arm_dynamics(cs, gear: float, armature: float, damping: float):
     def f(z):  # z = [q, q̇]
         return cs.vertcat(z[2:4], accel(z[0:2], z[2:4]))
 
-    z = x[0:4]
+    z = cs.vertcat(x[0:2], sc.rate * x[2:4])
     for _ in range(SUBSTEPS):
         k1 = f(z)
         k2 = f(z + DT_SIM / 2 * k1)
@@ -73,69 +77,98 @@ def arm_dynamics(cs, gear: float, armature: float, damping: float):
         z = z + DT_SIM / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     tip = cs.vertcat(L0 * cs.cos(z[0]) + L1 * cs.cos(z[0] + z[1]),
                      L0 * cs.sin(z[0]) + L1 * cs.sin(z[0] + z[1]))
-    return cs.Function("reacher_arm", [x, a], [cs.vertcat(z, tip, a_c)])
+    return cs.Function("reacher_arm", [x, u], [cs.vertcat(z[0:2], z[2:4] / sc.rate, sc.tip * tip, a_c)])
 
 
-def nominal_model(gear: float = 180.0, armature: float = 1.0, damping: float = 0.0, build_dir=None):
+@dataclass(frozen=True)
+class Scales:
+    """Units of the learner's state and input: x = [q, q̇/rate, tip·tip_scale, a_prev] and the
+    applied action a = clamp(action·u). The policy sees these numbers (the MLP has no input
+    normalization), the cost weighs them, the trust region bounds θ in them."""
+    tip: float = 1.0      # fingertip and target coordinates multiplied by this
+    rate: float = 1.0     # joint rates divided by this
+    action: float = 1.0   # a = action · u
+
+
+def nominal_model(gear: float = 180.0, armature: float = 1.0, damping: float = 0.0, build_dir=None,
+                  scales: "Scales | None" = None):
     import casadi as cs
-    return hygipo.casadi_model(arm_dynamics(cs, gear, armature, damping), name="reacher_arm",
+    return hygipo.casadi_model(arm_dynamics(cs, gear, armature, damping, scales), name="reacher_arm",
                                build_dir=build_dir)
 
 
-def arm_state(env) -> np.ndarray:
+def arm_state(env, scales=None) -> np.ndarray:
     """The learner's state from MuJoCo's data (qpos[0:2], qvel[0:2], fingertip x, y, ctrl)."""
+    sc = scales or Scales()
     d = env.unwrapped.data
     tip = env.unwrapped.get_body_com("fingertip")
     a = np.clip(d.ctrl[0:2], -1.0, 1.0)
-    return np.array([d.qpos[0], d.qpos[1], d.qvel[0], d.qvel[1], tip[0], tip[1], a[0], a[1]])
+    return np.array([d.qpos[0], d.qpos[1], d.qvel[0] / sc.rate, d.qvel[1] / sc.rate,
+                     sc.tip * tip[0], sc.tip * tip[1], a[0], a[1]])
 
 
-def reset_to_target(env, x0, ref, seed):
+def reset_to_target(env, x0, ref, seed, scales=None):
     """Gymnasium's own reset (random joint start, small random rates), then the target from ref."""
+    sc = scales or Scales()
     env.reset(seed=seed)
     u = env.unwrapped
     qpos, qvel = u.data.qpos.copy(), u.data.qvel.copy()
-    qpos[2:4] = ref[4:6]
+    qpos[2:4] = np.asarray(ref[4:6]) / sc.tip
     qvel[2:4] = 0.0
     u.set_state(qpos, qvel)
     u.data.ctrl[:] = 0.0
 
 
-def sample_target(seed: int) -> np.ndarray:
-    """A reference [0, 0, 0, 0, g_x, g_y, 0, 0] with g uniform in the disc of radius 0.2 (as Gymnasium)."""
+def target(seed: int) -> np.ndarray:
+    """A target g uniform in the disc of radius 0.2 (as Gymnasium) [m]."""
     rng = np.random.default_rng(seed)
     while True:
         g = rng.uniform(-TARGET_RADIUS, TARGET_RADIUS, 2)
         if np.linalg.norm(g) < TARGET_RADIUS:
-            return np.array([0.0, 0.0, 0.0, 0.0, g[0], g[1], 0.0, 0.0])
+            return g
 
 
-def reacher_system():
+def sample_target(seed: int, scales=None) -> np.ndarray:
+    """A reference [0, 0, 0, 0, g_x, g_y, 0, 0] (scaled) with g = target(seed)."""
+    g = (scales or Scales()).tip * target(seed)
+    return np.array([0.0, 0.0, 0.0, 0.0, g[0], g[1], 0.0, 0.0])
+
+
+def reacher_system(scales=None):
     import gymnasium as gym
+    sc = scales or Scales()
     env = gym.make("Reacher-v5")
-    return hygipo.GymnasiumSystem(env, arm_state, 8, 2, reset=reset_to_target)
+    return hygipo.GymnasiumSystem(env, lambda e: arm_state(e, sc), 8, 2,
+                                  reset=lambda e, x0, ref, seed: reset_to_target(e, x0, ref, seed, sc),
+                                  to_action=lambda u: sc.action * np.asarray(u))
 
 
-def target_spread() -> list[np.ndarray]:
+def target_spread(scales=None) -> list[np.ndarray]:
     """The disc's centre and 8 points on each of the rings of radius 0.1 and 0.18."""
+    k_tip = (scales or Scales()).tip
     refs = [np.zeros(8)]
     for radius in (0.1, 0.18):
         for k in range(8):
-            g = radius * np.array([np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)])
+            g = k_tip * radius * np.array([np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)])
             refs.append(np.array([0, 0, 0, 0, g[0], g[1], 0, 0.0]))
     return refs
 
 
-def task(running_tip_weight: float = 10.0, running_action_weight: float = 1.0) -> hygipo.Task:
+def task(running_tip_weight: float = 10.0, running_action_weight: float = 1.0,
+         terminal_tip_weight: float = 10.0, scales=None) -> hygipo.Task:
     # Running cost on the fingertip distance² and |a|² (Gymnasium's reward is −distance −
-    # |a|²; the weight 10 on distance² has the slope of −distance at 5 cm); the terminal weight asks to be at the target at the end, and the terminal distance
-    # is measured over the components it weighs (the fingertip). Start: the arm stretched along
-    # x at rest (the centre of Gymnasium's start distribution).
-    return hygipo.Task(horizon=HORIZON, initial_state=[0, 0, 0, 0, L0 + L1, 0, 0, 0],
-                       running_weight=[0, 0, 0, 0, running_tip_weight, running_tip_weight,
-                                       running_action_weight, running_action_weight],
-                       terminal_weight=[0, 0, 0, 0, 10.0, 10.0, 0, 0],
-                       training_references=sample_target, reference_spread=target_spread())
+    # |a|²; the weight 10 on distance² has the slope of −distance at 5 cm); the terminal weight
+    # asks to be at the target at the end, and the terminal distance is measured over the
+    # components it weighs (the fingertip). Start: the arm stretched along x at rest (the
+    # centre of Gymnasium's start distribution). Weights are per m² and per unit action²; they
+    # are converted to the learner's scaled coordinates here.
+    sc = scales or Scales()
+    wt, wT = running_tip_weight / sc.tip**2, terminal_tip_weight / sc.tip**2
+    return hygipo.Task(horizon=HORIZON, initial_state=[0, 0, 0, 0, sc.tip * (L0 + L1), 0, 0, 0],
+                       running_weight=[0, 0, 0, 0, wt, wt, running_action_weight, running_action_weight],
+                       terminal_weight=[0, 0, 0, 0, wT, wT, 0, 0],
+                       training_references=lambda seed: sample_target(seed, sc),
+                       reference_spread=target_spread(sc))
 
 
 def policy(hidden=(32, 32)):
@@ -147,22 +180,85 @@ def policy(hidden=(32, 32)):
 # (start_correction false); 4 targets per batch, so the function-space damping over the spread
 # of targets is on; weaker step damping than the quadcopter's.
 LEARNER = {"start_correction": False, "output_regularization": 0.1, "step_regularization": 0.1}
+SCALES = Scales()
+WEIGHTS = {"running_tip_weight": 10.0, "running_action_weight": 1.0, "terminal_tip_weight": 10.0}
 
 
 def train(out: str, *, updates: int = 50, batch_size: int = 4, seed: int = 0, trials: int = 1,
           test_count: int = 20, gear: float = 180.0, armature: float = 1.0, damping: float = 0.0,
-          learner=None, quiet: bool = False, resume: bool = False):
-    system = reacher_system()
+          learner=None, quiet: bool = False, resume: bool = False, scales=None, weights=None,
+          hidden=(32, 32), real=None):
+    """``real``: None for Gymnasium's Reacher-v5, or any hygipo real system (e.g.
+    ``hygipo.model_system(nominal_model(..., scales=scales))``)."""
+    sc = SCALES if scales is None else scales
+    w = dict(WEIGHTS, **(weights or {}))
+    system = reacher_system(sc) if real is None else real
     result = hygipo.train_system(
-        nominal_model(gear, armature, damping), policy(), system, task(), out,
+        nominal_model(gear, armature, damping, scales=sc), policy(hidden), system, task(scales=sc, **w), out,
         learner=LEARNER if learner is None else learner, updates=updates, batch_size=batch_size, test_count=test_count,
         seed=seed, trials=trials, threads=1, step_seconds=DT_SIM * SUBSTEPS,
         state_names=["q0", "q1", "qd0", "qd1", "tip_x", "tip_y", "a0_prev", "a1_prev"],
         input_names=["a0", "a1"],
-        description={"example": "reacher", "gear": gear, "armature": armature, "damping": damping},
+        description={"example": "reacher", "gear": gear, "armature": armature, "damping": damping,
+                     "scales": {"tip": sc.tip, "rate": sc.rate, "action": sc.action}, "weights": w},
         quiet=quiet, resume=resume)
-    result["episodes"] = system.episodes
+    result["episodes"] = getattr(system, "episodes", [])
     return result
+
+
+def mlp_forward(theta, layers, x, g):
+    """The policy u = h([x, g]; θ) in numpy (tanh hidden layers, linear output; θ in PyTorch
+    state_dict order), for evaluating a trained θ outside the learner."""
+    z, i = np.concatenate([x, g]), 0
+    for k in range(len(layers) - 1):
+        W = theta[i:i + layers[k] * layers[k + 1]].reshape(layers[k + 1], layers[k])
+        i += W.size
+        z = W @ z + theta[i:i + layers[k + 1]]
+        i += layers[k + 1]
+        if k < len(layers) - 2:
+            z = np.tanh(z)
+    return z
+
+
+def gym_evaluate(controller, episodes: int = 50, seed0: int = 10_000, scales=None):
+    """Gymnasium's return and the final fingertip distance [m] of ``controller(x, ref) → u`` on
+    Reacher-v5 over ``episodes`` fixed episodes (reset seed and target seed0 + i; seeds ≥ 10000
+    are used by no training run). Returns (mean return, mean final distance, per-episode lists)."""
+    import gymnasium as gym
+    sc = scales or Scales()
+    env = gym.make("Reacher-v5")
+    rets, dists = [], []
+    for i in range(episodes):
+        ref = sample_target(seed0 + i, sc)
+        reset_to_target(env, None, ref, seed0 + i, sc)
+        ret = 0.0
+        for _ in range(HORIZON):
+            u = np.asarray(controller(arm_state(env, sc), ref), dtype=np.float64)
+            _o, r, _te, _tr, _i = env.step(sc.action * u)
+            ret += float(r)
+        tip = env.unwrapped.get_body_com("fingertip")[0:2]
+        rets.append(ret)
+        dists.append(float(np.linalg.norm(tip - ref[4:6] / sc.tip)))
+    env.close()
+    return float(np.mean(rets)), float(np.mean(dists)), rets, dists
+
+
+def model_evaluate(controller, model, episodes: int = 50, seed0: int = 10_000, scales=None):
+    """As gym_evaluate on a hygipo model (x_next = model.step(x, u)) from the task's start:
+    the Gymnasium-style return −Σ(|tip − g| + |action·u|²) and the final distance [m]."""
+    sc = scales or Scales()
+    rets, dists = [], []
+    for i in range(episodes):
+        ref = sample_target(seed0 + i, sc)
+        x = np.array([0, 0, 0, 0, sc.tip * (L0 + L1), 0, 0, 0.0])
+        ret = 0.0
+        for _ in range(HORIZON):
+            u = np.asarray(controller(x, ref), dtype=np.float64)
+            x = np.asarray(model.step(x, u))
+            ret -= float(np.linalg.norm(x[4:6] - ref[4:6]) / sc.tip + np.sum((sc.action * u) ** 2))
+        rets.append(ret)
+        dists.append(float(np.linalg.norm(x[4:6] - ref[4:6]) / sc.tip))
+    return float(np.mean(rets)), float(np.mean(dists)), rets, dists
 
 
 if __name__ == "__main__":
