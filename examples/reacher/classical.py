@@ -53,16 +53,18 @@ def main():
     ap.add_argument("--damping", type=float, default=0.0)
     ap.add_argument("--episodes", type=int, default=50)
     a = ap.parse_args()
-    model = reacher.nominal_model(a.gear, 1.0, a.damping)
+    phys = reacher.Scales()  # the controller works in physical units (u = a, rates in rad/s, m)
+    model = reacher.nominal_model(a.gear, 1.0, a.damping, scales=phys)
     best = None
     for kp, kd, amax in itertools.product([0.02, 0.05, 0.1, 0.2, 0.5, 1.0],
                                           [0.002, 0.005, 0.01, 0.02, 0.05, 0.1],
                                           [0.2, 0.5, 1.0]):
-        ret, dist, _, _ = reacher.model_evaluate(pd(kp, kd, amax), model, episodes=30, seed0=20_000)
+        ret, dist, _, _ = reacher.model_evaluate(pd(kp, kd, amax), model, episodes=30, seed0=20_000,
+                                              scales=phys)
         if best is None or ret > best[0]:
             best = (ret, dist, kp, kd, amax)
     ret_m, dist_m, kp, kd, amax = best
-    g_ret, g_dist, _, _ = reacher.gym_evaluate(pd(kp, kd, amax), episodes=a.episodes)
+    g_ret, g_dist, _, _ = reacher.gym_evaluate(pd(kp, kd, amax), episodes=a.episodes, scales=phys)
     row = {"controller": "joint PD to IK", "tuned_on": {"gear": a.gear, "damping": a.damping},
            "kp": kp, "kd": kd, "a_max": amax, "model_return": ret_m, "model_distance": dist_m,
            "gym_return": g_ret, "gym_distance": g_dist, "gym_episodes": a.episodes}

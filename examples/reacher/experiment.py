@@ -3,7 +3,8 @@ distance of the test episodes at every evaluation point, over several seeds.
 
     .venv/bin/python examples/reacher/experiment.py --out docs/data/reacher/hygipo --seeds 0,1,2
 
-Training episodes are the samples (4 per update); every evaluation flies `--test-count`
+Training episodes are the samples (reacher.BATCH_SIZE per update; the default number of
+updates gives 200 episodes); every evaluation flies `--test-count`
 further episodes to the trial's fixed test targets, which are not counted as samples (the
 paper's protocol). Writes OUT/seed_<s>/ (the run directory) and OUT/results.json.
 """
@@ -37,25 +38,31 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True)
     ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--updates", type=int, default=50)
+    ap.add_argument("--updates", type=int, default=200 // reacher.BATCH_SIZE)
+    ap.add_argument("--batch", type=int, default=reacher.BATCH_SIZE)
     ap.add_argument("--test-count", type=int, default=50)
     ap.add_argument("--gear", type=float, default=180.0)
     ap.add_argument("--armature", type=float, default=1.0)
+    ap.add_argument("--damping", type=float, default=0.0)
     a = ap.parse_args()
+    sc = reacher.SCALES
     results = {"command": " ".join(sys.argv), "gear": a.gear, "armature": a.armature,
-               "updates": a.updates, "batch_size": 4, "test_count": a.test_count, "seeds": {}}
+               "damping": a.damping, "updates": a.updates, "batch_size": a.batch,
+               "test_count": a.test_count, "learner": reacher.LEARNER, "weights": reacher.WEIGHTS,
+               "scales": {"tip": sc.tip, "rate": sc.rate, "action": sc.action}, "seeds": {}}
     for s in [int(v) for v in a.seeds.split(",")]:
         t0 = time.time()
         r = reacher.train(os.path.join(a.out, f"seed_{s}"), updates=a.updates, seed=s,
-                          test_count=a.test_count, gear=a.gear, armature=a.armature, quiet=True)
+                          batch_size=a.batch, test_count=a.test_count, gear=a.gear,
+                          armature=a.armature, damping=a.damping, quiet=True)
         ev = r["summary"]["evaluations"]
         results["seeds"][str(s)] = {
             "episodes": [e["samples"] for e in ev],
-            "terminal_distance": [e["terminal_distance"]["mean"] for e in ev],
-            "return": per_evaluation_returns(r["episodes"], len(ev) - 1, 4, a.test_count),
+            "terminal_distance": [e["terminal_distance"]["mean"] / sc.tip for e in ev],  # [m]
+            "return": per_evaluation_returns(r["episodes"], len(ev) - 1, a.batch, a.test_count),
             "wall_seconds": time.time() - t0}
-        print(f"seed {s}: distance {ev[0]['terminal_distance']['mean']:.4f} -> "
-              f"{ev[-1]['terminal_distance']['mean']:.4f} m, return "
+        d = results["seeds"][str(s)]["terminal_distance"]
+        print(f"seed {s}: distance {d[0]:.4f} -> {d[-1]:.4f} m, return "
               f"{results['seeds'][str(s)]['return'][0]:.2f} -> {results['seeds'][str(s)]['return'][-1]:.2f}",
               flush=True)
     with open(os.path.join(a.out, "results.json"), "w") as f:

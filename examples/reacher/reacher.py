@@ -2,12 +2,13 @@
 2-link planar arm written in CasADi from textbook rigid-body equations as the nominal model.
 
 State seen by the learner (n = 8): x = [q0, q1, q̇0, q̇1, tip_x, tip_y, a0_prev, a1_prev] —
-joint angles [rad], joint rates [rad/s], the fingertip position [m] in the arm's plane (world
-x, y) and the last applied action (clamped to [−1, 1], MuJoCo's data.ctrl). The fingertip and
+joint angles [rad], joint rates [10 rad/s], the fingertip position [dm] in the arm's plane
+(world x, y) and the last applied action (clamped to [−1, 1], MuJoCo's data.ctrl); the units
+are ``SCALES`` (``Scales()`` is plain SI). The fingertip and
 the action are part of the state so that the task's cost (x − x_ref)ᵀQ(x − x_ref) can weigh
 what Gymnasium's reward weighs, the distance to the target and |a|²: a reference is
-[0, 0, 0, 0, target_x, target_y, 0, 0]. Input (m = 2): the action a (Gymnasium clips it to
-[−1, 1]; the model clamps it the same way).
+[0, 0, 0, 0, target_x, target_y, 0, 0]. Input (m = 2): u, the applied action is a = 0.3·u
+(Gymnasium clips it to [−1, 1]; the model clamps it the same way).
 
 Nominal model (what a user writes from the XML's geometry and a textbook): two uniform rods
 (lengths 0.1 and 0.11 m, masses from the geoms' density), the fingertip's point mass, joint
@@ -39,7 +40,7 @@ TARGET_RADIUS = 0.2           # Gymnasium samples targets uniformly in the disc 
 def arm_dynamics(cs, gear: float, armature: float, damping: float, scales=None):
     """CasADi Function (x, u) → x_next of the nominal arm (see module doc), in the learner's
     scaled coordinates (``Scales``; the default is physical units and u = a)."""
-    sc = scales or Scales()
+    sc = scales or SCALES
     x, u = cs.SX.sym("x", 8), cs.SX.sym("u", 2)
     a_c = cs.fmin(cs.fmax(sc.action * u, -1.0), 1.0)
 
@@ -90,6 +91,14 @@ class Scales:
     action: float = 1.0   # a = action · u
 
 
+# The example's coordinates (docs/reacher_hygipo.md): fingertip and target in decimetres, joint
+# rates in units of 10 rad/s, so that every network input is O(1) (the MLP has no input
+# normalization: in metres the target is ~0.1 and hardly moves the first layer, rates of tens
+# of rad/s saturate it); a = 0.3·u, so that the initial network's outputs O(1) are moderate
+# torques (gear 200 and armature 1 give q̈ ≈ 200 rad/s² at |a| = 1).
+SCALES = Scales(tip=10.0, rate=10.0, action=0.3)
+
+
 def nominal_model(gear: float = 180.0, armature: float = 1.0, damping: float = 0.0, build_dir=None,
                   scales: "Scales | None" = None):
     import casadi as cs
@@ -99,7 +108,7 @@ def nominal_model(gear: float = 180.0, armature: float = 1.0, damping: float = 0
 
 def arm_state(env, scales=None) -> np.ndarray:
     """The learner's state from MuJoCo's data (qpos[0:2], qvel[0:2], fingertip x, y, ctrl)."""
-    sc = scales or Scales()
+    sc = scales or SCALES
     d = env.unwrapped.data
     tip = env.unwrapped.get_body_com("fingertip")
     a = np.clip(d.ctrl[0:2], -1.0, 1.0)
@@ -109,7 +118,7 @@ def arm_state(env, scales=None) -> np.ndarray:
 
 def reset_to_target(env, x0, ref, seed, scales=None):
     """Gymnasium's own reset (random joint start, small random rates), then the target from ref."""
-    sc = scales or Scales()
+    sc = scales or SCALES
     env.reset(seed=seed)
     u = env.unwrapped
     qpos, qvel = u.data.qpos.copy(), u.data.qvel.copy()
@@ -130,13 +139,13 @@ def target(seed: int) -> np.ndarray:
 
 def sample_target(seed: int, scales=None) -> np.ndarray:
     """A reference [0, 0, 0, 0, g_x, g_y, 0, 0] (scaled) with g = target(seed)."""
-    g = (scales or Scales()).tip * target(seed)
+    g = (scales or SCALES).tip * target(seed)
     return np.array([0.0, 0.0, 0.0, 0.0, g[0], g[1], 0.0, 0.0])
 
 
 def reacher_system(scales=None):
     import gymnasium as gym
-    sc = scales or Scales()
+    sc = scales or SCALES
     env = gym.make("Reacher-v5")
     return hygipo.GymnasiumSystem(env, lambda e: arm_state(e, sc), 8, 2,
                                   reset=lambda e, x0, ref, seed: reset_to_target(e, x0, ref, seed, sc),
@@ -145,7 +154,7 @@ def reacher_system(scales=None):
 
 def target_spread(scales=None) -> list[np.ndarray]:
     """The disc's centre and 8 points on each of the rings of radius 0.1 and 0.18."""
-    k_tip = (scales or Scales()).tip
+    k_tip = (scales or SCALES).tip
     refs = [np.zeros(8)]
     for radius in (0.1, 0.18):
         for k in range(8):
@@ -162,7 +171,7 @@ def task(running_tip_weight: float = 10.0, running_action_weight: float = 1.0,
     # components it weighs (the fingertip). Start: the arm stretched along x at rest (the
     # centre of Gymnasium's start distribution). Weights are per m² and per unit action²; they
     # are converted to the learner's scaled coordinates here.
-    sc = scales or Scales()
+    sc = scales or SCALES
     wt, wT = running_tip_weight / sc.tip**2, terminal_tip_weight / sc.tip**2
     return hygipo.Task(horizon=HORIZON, initial_state=[0, 0, 0, 0, sc.tip * (L0 + L1), 0, 0, 0],
                        running_weight=[0, 0, 0, 0, wt, wt, running_action_weight, running_action_weight],
@@ -175,22 +184,23 @@ def policy(hidden=(32, 32)):
     return hygipo.mlp_policy(8, 2, hidden, reference_inputs=[4, 5])
 
 
-# Learner settings chosen on tuning seed 100 (never a reported seed): the episode's start is
-# random (Gymnasium's reset), so the update keeps each rollout's measured start
-# (start_correction false); 4 targets per batch, so the function-space damping over the spread
-# of targets is on; weaker step damping than the quadcopter's.
+# Learner settings (docs/reacher_hygipo.md; chosen on tuning seeds 100 and 101, never a reported
+# seed): the episode's start is random (Gymnasium's reset), so the update keeps each rollout's
+# measured start (start_correction false); the function-space damping over the spread of
+# targets is on (without it the policy changes where no rollout of the batch went); weaker step
+# damping than the quadcopter's.
 LEARNER = {"start_correction": False, "output_regularization": 0.1, "step_regularization": 0.1}
-SCALES = Scales()
+BATCH_SIZE = 20  # references (real episodes) per update: the dominant setting (docs/reacher_hygipo.md)
 WEIGHTS = {"running_tip_weight": 10.0, "running_action_weight": 1.0, "terminal_tip_weight": 10.0}
 
 
-def train(out: str, *, updates: int = 50, batch_size: int = 4, seed: int = 0, trials: int = 1,
+def train(out: str, *, updates: int = 200 // BATCH_SIZE, batch_size: int = BATCH_SIZE, seed: int = 0, trials: int = 1,
           test_count: int = 20, gear: float = 180.0, armature: float = 1.0, damping: float = 0.0,
           learner=None, quiet: bool = False, resume: bool = False, scales=None, weights=None,
           hidden=(32, 32), real=None):
     """``real``: None for Gymnasium's Reacher-v5, or any hygipo real system (e.g.
     ``hygipo.model_system(nominal_model(..., scales=scales))``)."""
-    sc = SCALES if scales is None else scales
+    sc = scales or SCALES
     w = dict(WEIGHTS, **(weights or {}))
     system = reacher_system(sc) if real is None else real
     result = hygipo.train_system(
@@ -225,7 +235,7 @@ def gym_evaluate(controller, episodes: int = 50, seed0: int = 10_000, scales=Non
     Reacher-v5 over ``episodes`` fixed episodes (reset seed and target seed0 + i; seeds ≥ 10000
     are used by no training run). Returns (mean return, mean final distance, per-episode lists)."""
     import gymnasium as gym
-    sc = scales or Scales()
+    sc = scales or SCALES
     env = gym.make("Reacher-v5")
     rets, dists = [], []
     for i in range(episodes):
@@ -246,7 +256,7 @@ def gym_evaluate(controller, episodes: int = 50, seed0: int = 10_000, scales=Non
 def model_evaluate(controller, model, episodes: int = 50, seed0: int = 10_000, scales=None):
     """As gym_evaluate on a hygipo model (x_next = model.step(x, u)) from the task's start:
     the Gymnasium-style return −Σ(|tip − g| + |action·u|²) and the final distance [m]."""
-    sc = scales or Scales()
+    sc = scales or SCALES
     rets, dists = [], []
     for i in range(episodes):
         ref = sample_target(seed0 + i, sc)
@@ -265,7 +275,7 @@ if __name__ == "__main__":
     import argparse
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
-    ap.add_argument("--updates", type=int, default=50)
+    ap.add_argument("--updates", type=int, default=200 // BATCH_SIZE)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--gear", type=float, default=180.0)
