@@ -61,6 +61,12 @@ def main():
             "terminal_distance": [e["terminal_distance"]["mean"] / sc.tip for e in ev],  # [m]
             "return": per_evaluation_returns(r["episodes"], len(ev) - 1, a.batch, a.test_count),
             "wall_seconds": time.time() - t0}
+        layers = [10, 32, 32, 2]
+        theta = r["final_policies"][0]
+        g_ret, g_dist, _, _ = reacher.gym_evaluate(
+            lambda x, ref: reacher.mlp_forward(theta, layers, x, ref[4:6]))
+        results["seeds"][str(s)]["final_gym_eval"] = {"episodes": 50, "seeds": "10000..10049",
+                                                      "return": g_ret, "final_distance": g_dist}
         d = results["seeds"][str(s)]["terminal_distance"]
         print(f"seed {s}: distance {d[0]:.4f} -> {d[-1]:.4f} m, return "
               f"{results['seeds'][str(s)]['return'][0]:.2f} -> {results['seeds'][str(s)]['return'][-1]:.2f}",

@@ -188,8 +188,8 @@ def policy(hidden=(32, 32)):
 # seed): the episode's start is random (Gymnasium's reset), so the update keeps each rollout's
 # measured start (start_correction false); the function-space damping over the spread of
 # targets is on (without it the policy changes where no rollout of the batch went); weaker step
-# damping than the quadcopter's.
-LEARNER = {"start_correction": False, "output_regularization": 0.1, "step_regularization": 0.1}
+# damping than the quadcopter's (ε = 0.01: the best mean Gym return of the settings tried).
+LEARNER = {"start_correction": False, "output_regularization": 0.1, "step_regularization": 0.01}
 BATCH_SIZE = 20  # references (real episodes) per update: the dominant setting (docs/reacher_hygipo.md)
 WEIGHTS = {"running_tip_weight": 10.0, "running_action_weight": 1.0, "terminal_tip_weight": 10.0}
 
