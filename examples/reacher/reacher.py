@@ -39,7 +39,7 @@ TARGET_RADIUS = 0.2           # Gymnasium samples targets uniformly in the disc 
 
 def arm_dynamics(cs, gear: float, armature: float, damping: float, scales=None):
     """CasADi Function (x, u) → x_next of the nominal arm (see module doc), in the learner's
-    scaled coordinates (``Scales``; the default is physical units and u = a)."""
+    scaled coordinates (default ``SCALES``; ``Scales()`` is SI with u = a)."""
     sc = scales or SCALES
     x, u = cs.SX.sym("x", 8), cs.SX.sym("u", 2)
     a_c = cs.fmin(cs.fmax(sc.action * u, -1.0), 1.0)

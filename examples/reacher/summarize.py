@@ -32,7 +32,10 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         c = r.get("curve_samples_distance_testcost")
-        d = f"{c[0][1]:.3f} → {c[-1][1]:.3f}" if c else f"{r['distance_curve']['0']:.3f} → –"
+        dc = r["distance_curve"]
+        d = (f"{c[0][1]:.3f} → {c[-1][1]:.3f}" if c else
+             f"{dc['0']:.3f} → {dc[str(r['batch'] * r['updates'])]:.3f}" if str(r['batch'] * r['updates']) in dc
+             else f"{dc['0']:.3f} → –")
         eps = r["batch"] * r["updates"]
         mr = f"{r['model_return']:.2f}" if "model_return" in r else "–"
         md = f"{r['model_distance']:.3f}" if "model_distance" in r else "–"
