@@ -285,4 +285,5 @@ if __name__ == "__main__":
     a = ap.parse_args()
     r = train(a.out, updates=a.updates, seed=a.seed, trials=a.trials, gear=a.gear,
               armature=a.armature, damping=a.damping, resume=a.resume)
-    print("final fingertip distance", r["summary"]["final_terminal_distance"])
+    d = r["summary"]["final_terminal_distance"]  # in the learner's units (tip scale)
+    print("final fingertip distance [m]", d["mean"] / SCALES.tip)

@@ -1,4 +1,4 @@
-# The tuning runs of docs/reacher_hygipo.md, in the order they were run (from the project root;
+# The tuning runs of docs/reacher_hygipo.md, grouped as they were queued (from the project root;
 # PYTHONPATH=python:examples/reacher). Each appends one line to tuning/results.jsonl.
 set -e
 export PYTHONPATH=python:examples/reacher
@@ -79,3 +79,16 @@ P="nice -n 5 .venv/bin/python examples/reacher/tune.py"
 $P --tag g_S_b20_eps0.01_u50 --seed 100 --real gym --tip-scale 10 --rate-scale 10 --action-scale 0.3 --batch 20 --updates 50 --learner '{"start_correction": false, "output_regularization": 0.1, "step_regularization": 0.01}'
 for s in 0 1 2; do $P --tag REPORTED_old_defaults --seed $s --real gym --test-count 50; done  # after the choice
 .venv/bin/python examples/reacher/classical.py; .venv/bin/python examples/reacher/classical.py --gear 200 --damping 1
+P="nice -n 5 .venv/bin/python examples/reacher/tune.py"
+S="--tip-scale 10 --rate-scale 10 --action-scale 0.3"
+L(){ echo "{\"start_correction\": false, \"output_regularization\": $1, \"step_regularization\": $2 $3}"; }
+for s in 100 101; do
+$P --tag g_S_b40_eps0.01 --seed $s --real gym $S --batch 40 --updates 5 --learner "$(L 0.1 0.01)"
+done
+P="nice -n 5 .venv/bin/python examples/reacher/tune.py"
+S="--tip-scale 10 --rate-scale 10 --action-scale 0.3"
+L(){ echo "{\"start_correction\": false, \"output_regularization\": $1, \"step_regularization\": $2 $3}"; }
+for s in 100 101; do
+$P --tag g_S_b10_eps0.01 --seed $s --real gym $S --batch 10 --updates 20 --learner "$(L 0.1 0.01)"
+$P --tag g_S_b4_eps0.01 --seed $s --real gym $S --batch 4 --updates 50 --learner "$(L 0.1 0.01)"
+done
