@@ -157,5 +157,5 @@ def test_short_reacher_training_lowers_the_cost(tmp_path):
     r = reacher.train(str(tmp_path / "reacher"), updates=3, test_count=8, quiet=True)
     ev = r["summary"]["evaluations"]
     assert ev[-1]["test_cost"]["mean"] < ev[0]["test_cost"]["mean"]
-    assert len(r["episodes"]) == 4 * 8 + 3 * 4
+    assert len(r["episodes"]) == 4 * 8 + 3 * reacher.BATCH_SIZE
     assert all(np.isfinite(e["return"]) for e in r["episodes"])
