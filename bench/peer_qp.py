@@ -59,7 +59,8 @@ def solve_osqp(qp):
     A, l, u = stacked(qp)
     m = osqp.OSQP()
     m.setup(P=sp.triu(sp.csc_matrix(qp["P"]), format="csc"), q=qp["q"], A=A, l=l, u=u,
-            eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True, verbose=False)
+            eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True, verbose=False,
+            time_limit=TIME_LIMIT)
     r = m.solve()
     return r.x, time.perf_counter() - t, r.info.status
 
@@ -90,6 +91,7 @@ def solve_clarabel(qp):
     s = clarabel.DefaultSettings()
     s.verbose = False
     s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = 1e-10
+    s.time_limit = TIME_LIMIT
     solver = clarabel.DefaultSolver(sp.triu(sp.csc_matrix(qp["P"]), format="csc"), qp["q"], G, h,
                                     [clarabel.NonnegativeConeT(G.shape[0])], s)
     r = solver.solve()
@@ -109,6 +111,8 @@ def solve_daqp(qp):
     return np.asarray(x), time.perf_counter() - t, f"exitflag {flag}"
 
 
+TIME_LIMIT = 600.0  # seconds per solve for the solvers that take a limit (--time-limit)
+
 SOLVERS = {"hygipo": solve_hygipo, "osqp": solve_osqp, "proxqp": solve_proxqp,
            "clarabel": solve_clarabel, "daqp": solve_daqp}
 
@@ -119,7 +123,11 @@ def main():
     ap.add_argument("--solvers", default="hygipo,osqp,proxqp,clarabel,daqp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many QPs (0: all)")
     ap.add_argument("--json", help="write the per-QP results here")
+    ap.add_argument("--time-limit", type=float, default=600.0,
+                    help="per-solve limit [s] for OSQP and Clarabel (a solve that hits it is a failure)")
     a = ap.parse_args()
+    global TIME_LIMIT
+    TIME_LIMIT = a.time_limit
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     dirs = sorted(d for d in glob.glob(os.path.join(a.dir, "*")) if os.path.exists(os.path.join(d, "meta.json")))
     if a.limit:
