@@ -175,16 +175,7 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
   use_single_threaded_blas();  // parallel over fixed panels instead: thread-count independent
 
   TrialLoop loop;
-  loop.nominal = p.nominal;
-  loop.policy = p.policy;
-  loop.real = p.real;
-  loop.task = p.task;
-  loop.training_references = p.training_references;
-  loop.test_references = p.test_references;
-  loop.learner = p.learner;
-  loop.trial = p.trial;
-  loop.seed = p.seed;
-  loop.trials = p.trials;
+  static_cast<TrialProblem&>(loop) = p;
   loop.export_qp_dir = o.export_qp_dir;
   loop.write_test_trajectories = [&](const TrialState& st, const std::vector<Trajectory>& tests,
                                      const fs::path& tdir) {

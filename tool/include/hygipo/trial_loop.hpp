@@ -15,7 +15,9 @@
 
 namespace hygipo::app {
 
-struct TrialLoop {
+/// What the trials of a run learn: f_A, h, f_R, the task, the reference samplers, the
+/// settings, the seed and the number of trials.
+struct TrialProblem {
   std::shared_ptr<const NominalModel> nominal;
   std::shared_ptr<const MlpPolicy> policy;
   std::shared_ptr<const RealSystem> real;
@@ -25,6 +27,10 @@ struct TrialLoop {
   TrialSettings trial;
   std::uint64_t seed = 0;  ///< trial t uses seed + t
   int trials = 1;
+};
+
+/// A TrialProblem and what the run directory's owner does at each point of the loop.
+struct TrialLoop : TrialProblem {
   /// Non-empty: every update QP goes there (io/include/hygipo/qp_export.hpp).
   std::string export_qp_dir;
 

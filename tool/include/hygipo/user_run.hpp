@@ -12,20 +12,12 @@
 
 #include "hygipo/experiment.hpp"
 #include "hygipo/mlp_policy.hpp"
+#include "hygipo/trial_loop.hpp"
 
 namespace hygipo::app {
 
-struct UserProblem {
-  std::shared_ptr<const NominalModel> nominal;
-  std::shared_ptr<const MlpPolicy> policy;
-  std::shared_ptr<const RealSystem> real;
-  TaskSpec task;
-  std::shared_ptr<const ReferenceSampler> training_references;
-  std::shared_ptr<const ReferenceSampler> test_references;
-  LearnerSettings learner;
-  TrialSettings trial;
-  std::uint64_t seed = 0;  ///< trial t uses seed + t
-  int trials = 1;
+/// A TrialProblem (hygipo/trial_loop.hpp) and how its run files name and time things.
+struct UserProblem : TrialProblem {
   std::vector<std::string> state_names;  ///< CSV columns (empty: x0, x1, …)
   std::vector<std::string> input_names;  ///< (empty: u0, u1, …)
   double step_seconds = 1.0;             ///< time per step in trajectory CSVs [s]
