@@ -134,21 +134,27 @@ def test_rollout_failures_are_counted_and_other_exceptions_stop(tmp_path):
 
 def test_resume_continues_bitwise_and_refuses_another_problem(tmp_path):
     full = train(_core.LinearModel(A, B), tmp_path / "full", updates=4)
-    train(_core.LinearModel(A, B), tmp_path / "part", updates=2)
-    # A longer run is a different problem …
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_after_two(trial, update, distance):
+        if update == 2:
+            raise Interrupt()
+    with pytest.raises(Interrupt):
+        train(_core.LinearModel(A, B), tmp_path / "cut", updates=4, on_evaluation=stop_after_two)
+    state = json.loads((tmp_path / "cut" / "trial_0" / "checkpoint.json").read_text())
+    assert state["completed_updates"] == 2
+    # A different problem is refused, naming what differs …
     with pytest.raises(hygipo.InputError, match="trial.updates"):
-        train(_core.LinearModel(A, B), tmp_path / "part", updates=4, resume=True)
-    # … so the continuation is tested by deleting the last checkpoints of a full run.
-    os.makedirs(tmp_path / "cut")
-    first = train(_core.LinearModel(A, B), tmp_path / "cut2", updates=4)
-    ckpt = tmp_path / "cut2" / "trial_0" / "checkpoint.json"
-    state = json.loads(ckpt.read_text())
-    assert state["completed_updates"] == 4
-    np.testing.assert_array_equal(first["final_policies"][0], full["final_policies"][0])
+        train(_core.LinearModel(A, B), tmp_path / "cut", updates=5, resume=True)
+    # … a new run into the same directory is refused …
     with pytest.raises(hygipo.InputError, match="not empty"):
-        train(_core.LinearModel(A, B), tmp_path / "full", updates=4)
-    resumed = train(_core.LinearModel(A, B), tmp_path / "full", updates=4, resume=True)
+        train(_core.LinearModel(A, B), tmp_path / "cut", updates=4)
+    # … and the same problem continues to the uninterrupted result, bitwise.
+    resumed = train(_core.LinearModel(A, B), tmp_path / "cut", updates=4, resume=True)
     np.testing.assert_array_equal(resumed["final_policies"][0], full["final_policies"][0])
+    assert resumed["summary"]["evaluations"] == full["summary"]["evaluations"]
 
 
 def test_short_reacher_training_lowers_the_cost(tmp_path):

@@ -11,8 +11,6 @@
 
 #include "hygipo/blas.hpp"
 #include "hygipo/io.hpp"
-#include "hygipo/policy_file.hpp"
-#include "hygipo/qp_export.hpp"
 #include "hygipo/run_output.hpp"
 #include "hygipo/run_summary.hpp"
 #include "hygipo/settings_json.hpp"
@@ -26,14 +24,9 @@ using nlohmann::json;
 
 namespace {
 
-json number(double x) {
-  if (std::isinf(x)) return x > 0 ? json("inf") : json("-inf");
-  return x;
-}
-
 json vector_json(const Vector& v) {
   json a = json::array();
-  for (Index i = 0; i < v.size(); ++i) a.push_back(number(v[i]));
+  for (Index i = 0; i < v.size(); ++i) a.push_back(fields::detail::number_json(v[i]));  // ±inf as "inf"
   return a;
 }
 
