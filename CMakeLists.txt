@@ -84,7 +84,23 @@ target_link_libraries(hygipo PRIVATE hygipo_tool CLI11::CLI11)
 option(HYGIPO_BUILD_PYTHON "Build the Python module hygipo._core" ON)
 if(HYGIPO_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+  # pybind11 from the interpreter's environment (python/requirements.txt pins it): Debian 12's
+  # pybind11 2.10 reads NumPy 2's array descriptors wrongly and crashes the module under NumPy 2
+  # (e.g. in crazyflow's environment); 2.12 and later handle NumPy 1 and 2 at run time.
+  if(NOT DEFINED pybind11_DIR OR pybind11_DIR MATCHES "^/usr/")
+    execute_process(COMMAND "${Python_EXECUTABLE}" -m pybind11 --cmakedir
+      OUTPUT_VARIABLE hygipo_pybind11_dir OUTPUT_STRIP_TRAILING_WHITESPACE
+      RESULT_VARIABLE hygipo_pybind11_rc ERROR_QUIET)
+    if(hygipo_pybind11_rc EQUAL 0)
+      set(pybind11_DIR "${hygipo_pybind11_dir}" CACHE PATH "pybind11's CMake directory" FORCE)
+    endif()
+  endif()
   find_package(pybind11 CONFIG REQUIRED)
+  if(pybind11_VERSION VERSION_LESS 2.12)
+    message(FATAL_ERROR "pybind11 ${pybind11_VERSION} (${pybind11_DIR}) cannot build a module "
+      "that works under NumPy 2. Install python/requirements.txt into ${Python_EXECUTABLE}'s "
+      "environment (scripts/setup.sh does) or pass -Dpybind11_DIR=<pybind11 >= 2.12>/share/cmake/pybind11.")
+  endif()
   pybind11_add_module(_core NO_EXTRAS python/src/bindings.cpp python/src/user_bindings.cpp
   python/src/qp_bindings.cpp)
   target_link_libraries(_core PRIVATE hygipo_tool)

@@ -7,6 +7,8 @@
 #   solver, matplotlib, gymnasium, pytest, …) and stable-baselines3 2.4.1 with --no-deps
 #   (Debian's torch reports a pre-release version that pip's resolver rejects).
 #   The checkout's python/ directory is registered in the venv, so `import hygipo` works.
+#   .venv-crazyflow: crazyflow and its JAX/MuJoCo stack (python/requirements-crazyflow.txt),
+#   the environment of the crazyflow real system (configs/crazyflow_*.json, docs/crazyflow.md).
 # Usage: scripts/setup.sh [--no-build]
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -40,6 +42,18 @@ pip=("$venv/bin/python" -m pip install -q --disable-pip-version-check)
 "${pip[@]}" --no-deps stable-baselines3==2.4.1
 site="$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
 echo "$here/python" > "$site/hygipo-checkout.pth"
+
+# crazyflow (an independent Crazyflie simulator, JAX + MuJoCo) as a real system runs in an
+# environment of its own: it needs NumPy 2, .venv keeps NumPy 1 for Debian's torch.
+# HYGIPO_NO_CRAZYFLOW=1 skips it (its tests are then skipped, configs/crazyflow_*.json fail).
+if [ "${HYGIPO_NO_CRAZYFLOW:-0}" != "1" ]; then
+  cf_venv="$here/.venv-crazyflow"
+  [ -x "$cf_venv/bin/python" ] || { echo "[setup] creating $cf_venv"; /usr/bin/python3 -m venv "$cf_venv"; }
+  "$cf_venv/bin/python" -m pip install -q --disable-pip-version-check \
+    -r "$here/python/requirements-crazyflow.txt"
+  cf_site="$("$cf_venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+  echo "$here/python" > "$cf_site/hygipo-checkout.pth"
+fi
 
 if [ "${1:-}" != "--no-build" ]; then
   cmeel_prefix="$("$venv/bin/python" -m cmeel cmake)"

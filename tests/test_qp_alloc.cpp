@@ -11,6 +11,7 @@
 #include <limits>
 
 #include "alloc_counter.hpp"
+#include "hygipo/blas.hpp"
 #include "hygipo/qp.hpp"
 #include "hygipo/rng.hpp"
 
@@ -78,6 +79,7 @@ void update(QpSolver& solver, const Problem& p, Vector& lb, Vector& ub, QpResult
 }
 
 TEST(QpAlloc, SteadyStateUpdateAllocatesNothing) {
+  use_single_threaded_blas();  // as every hygipo program does once (threaded OpenBLAS allocates jobs)
   const int n = 300;
   const Problem p = make_problem(7, n, 25);
   QpSolver solver(n);
@@ -99,7 +101,8 @@ TEST(QpAlloc, SteadyStateUpdateAllocatesNothing) {
   const long counted =
       allocations_in([&] { update(solver, p, lb, ub, out, exact_out, exact); });
   // Nothing: the box pass and the block phase keep their variable-shape matrices (V, S, Z,
-  // E_F, the working-set rows E, e, y) in buffers that only grow, and factor in place; Eigen's
+  // E_F, the working-set rows E, e, y) in buffers that only grow, and factor in place (H by
+  // LAPACK's dpotrf into a preallocated matrix); Eigen's
   // product buffers stay on the stack (EIGEN_STACK_ALLOCATION_LIMIT, CMakeLists.txt).
   EXPECT_EQ(counted, 0);
   // Steady: another update allocates the same.
@@ -113,6 +116,7 @@ TEST(QpAlloc, SteadyStateUpdateAllocatesNothing) {
 
 TEST(QpAlloc, ExactPhaseAllocatesNothing) {
   // The exact phase alone (no block phase), after one warm-up at the same size and shape.
+  use_single_threaded_blas();
   const int n = 300;
   const Problem p = make_problem(7, n, 25);
   QpSolver solver(n);

@@ -1,5 +1,4 @@
-// A steady-state HyGIPO update allocates no heap memory beyond the Cholesky factorization of H
-// (Drake's LimitMalloc idea): after a warm-up update at the same batch shape, every further
+// A steady-state HyGIPO update allocates no heap memory at all (Drake's LimitMalloc idea): after a warm-up update at the same batch shape, every further
 // update runs with the allocation counter (tests/alloc_counter.cpp) armed.
 #include <gtest/gtest.h>
 
@@ -50,27 +49,17 @@ void expect_allocation_free_updates(int threads, double output_regularization) {
   UpdateSummary summary;
   Vector th = theta;
   learner.update(batch, th, summary);  // warm-up: sizes every buffer
-  // What factoring a k × k Hessian allocates by itself: Eigen's blocked Cholesky takes its
-  // packing buffers from the heap once they exceed EIGEN_STACK_ALLOCATION_LIMIT (1 MB; k = 1859
-  // needs more). The count depends only on k, so an identity matrix measures it.
-  const Index k = b.policy->num_params();
-  const Matrix identity = Matrix::Identity(k, k);
-  const Vector zero = Vector::Zero(k);
-  QpSolver factor_only(k);
-  factor_only.setup(identity, zero);
-  const long factorization = allocations_in([&] { factor_only.setup(identity, zero); });
   for (int i = 0; i < 3; ++i) {
     th = theta;
     learner.trust_region().restore(cfg.learner.trust_region.initial_radius);
     const long n = allocations_in([&] { learner.update(batch, th, summary); });
-    EXPECT_EQ(n, factorization) << "update " << i << " with " << threads << " thread(s) allocated "
-                                << n << " time(s), the Cholesky of H alone " << factorization
-                                << "; outcome " << to_string(summary.outcome);
+    EXPECT_EQ(n, 0) << "update " << i << " with " << threads << " thread(s) allocated " << n
+                    << " time(s); outcome " << to_string(summary.outcome);
     EXPECT_TRUE(summary.accepted());
   }
 }
 
-TEST(UpdateAllocations, SteadyStateUpdateAllocatesOnlyInTheCholeskyOfHOneThread) { expect_allocation_free_updates(1, 1.0); }
-TEST(UpdateAllocations, SteadyStateUpdateAllocatesOnlyInTheCholeskyOfHTwoThreads) { expect_allocation_free_updates(2, 1.0); }
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateOneThread) { expect_allocation_free_updates(1, 1.0); }
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) { expect_allocation_free_updates(2, 1.0); }
 
 }  // namespace

@@ -8,12 +8,22 @@ void dsyrk_(const char* uplo, const char* trans, const int* n, const int* k, con
 void dgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k,
             const double* alpha, const double* a, const int* lda, const double* b, const int* ldb,
             const double* beta, double* c, const int* ldc);
+void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void openblas_set_num_threads(int num_threads);
 }
 
 namespace hygipo {
 
 void use_single_threaded_blas() { openblas_set_num_threads(1); }
+
+bool cholesky_lower_in_place(Matrix& A) {
+  const int n = static_cast<int>(A.rows()), lda = static_cast<int>(A.outerStride());
+  if (A.cols() != A.rows()) return false;
+  if (n == 0) return true;
+  int info = 0;
+  dpotrf_("L", &n, A.data(), &lda, &info);
+  return info == 0;
+}
 
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
   const int n = static_cast<int>(A.cols()), k = static_cast<int>(A.rows());

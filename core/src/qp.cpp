@@ -3,6 +3,7 @@
 // exact dual active-set phase (qp/dual_active_set.*) otherwise or after it.
 #include "hygipo/qp.hpp"
 
+#include "hygipo/blas.hpp"
 #include "hygipo/settings_fields.hpp"
 
 #include <Eigen/Cholesky>
@@ -63,7 +64,7 @@ using namespace qp_detail;
 struct QpSolver::Impl {
   const Matrix* H = nullptr;  // borrowed from setup()
   const Vector* g = nullptr;
-  Eigen::LLT<Matrix> llt;     // H = LLᵀ: the lower triangle of llt.matrixLLT()
+  Matrix factor;              // H = LLᵀ: L is the lower triangle (cholesky_lower_in_place)
   bool finite = false, factored = false;
   Vector z_unconstrained;     // −H⁻¹g
   WarmStart warm;
@@ -86,17 +87,18 @@ struct QpSolver::Impl {
     finite = H_.allFinite() && g_.allFinite();
     factored = false;
     if (!finite) return;
-    llt.compute(H_);
-    factored = llt.info() == Eigen::Success;
+    factor = H_;  // same size after the first setup: no reallocation
+    factored = cholesky_lower_in_place(factor);
     if (factored) {
-      // z_u = −(LLᵀ)⁻¹g, solved in place.
+      // z_u = −(LLᵀ)⁻¹g = −L⁻ᵀ(L⁻¹g), solved in place.
       z_unconstrained = g_;
-      llt.solveInPlace(z_unconstrained);
+      factor.triangularView<Eigen::Lower>().solveInPlace(z_unconstrained);
+      factor.triangularView<Eigen::Lower>().adjoint().solveInPlace(z_unconstrained);
       z_unconstrained = -z_unconstrained;
     }
     factored = factored && z_unconstrained.allFinite();
   }
-  const Matrix& L() const { return llt.matrixLLT(); }
+  const Matrix& L() const { return factor; }
   void solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
              const QpSettings& settings, QpResult& res);
 };
@@ -104,8 +106,7 @@ struct QpSolver::Impl {
 QpSolver::QpSolver() : impl_(std::make_unique<Impl>()) {}
 
 QpSolver::QpSolver(Index n) : QpSolver() {
-  // The factor's storage is sized by the first setup() (assigning a preallocated Eigen::LLT
-  // would copy its uninitialized status); steady-state setups at that size reuse it.
+  impl_->factor.resize(n, n);
   impl_->z_unconstrained.resize(n);
 }
 

@@ -44,6 +44,19 @@ class Simulator {
     bench_.real_model->step(x, v_cmd, next);
     return next;
   }
+  /// The onboard controller's wrench (thrust [N], body torques [N m]) at state x for command
+  /// v_cmd [m/s]: the Mellinger law of spec §2 with the config's controller settings, the very
+  /// code f_A runs. A simulator that flies the controller itself (an adapter) calls this.
+  Vector controller(const Vector& x, const Vector& v_cmd) const {
+    check_size(x, 18, "x");
+    check_size(v_cmd, 3, "v_cmd");
+    const Eigen::Matrix<double, 18, 1> xs = x;
+    const Eigen::Vector3d us = v_cmd;
+    const auto wr = quad::mellinger<double>(cfg_.nominal.controller, cfg_.nominal.body.gravity, xs, us);
+    Vector out(4);
+    out << wr.thrust, wr.torque;
+    return out;
+  }
   /// (states (N+1)×18, policy outputs (N+1)×3) from the spec's start state, as `hygipo rollout`.
   py::tuple rollout(const Vector& theta, const Vector& waypoint) const {
     check_theta(theta);
@@ -251,6 +264,7 @@ PYBIND11_MODULE(_core, m) {
       .def(py::init<double, double, const std::string&>(), py::arg("mass_scale") = 1.2,
            py::arg("inertia_scale") = 0.8, py::arg("config") = "")
       .def("step", &Simulator::step, py::arg("x"), py::arg("v_cmd"))
+      .def("controller", &Simulator::controller, py::arg("x"), py::arg("v_cmd"))
       .def("rollout", &Simulator::rollout, py::arg("theta"), py::arg("waypoint"))
       .def("evaluate", &Simulator::evaluate, py::arg("theta"), py::arg("waypoints"))
       .def("policy_output", &Simulator::policy_output, py::arg("theta"), py::arg("x"),

@@ -14,6 +14,11 @@ inline constexpr int kSyrkPanel = 256;
 /// panel by panel (dsyrk on the diagonal block, dgemm below it), the panels spread over
 /// `threads` OpenMP threads; bitwise the same result for every `threads`.
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
+/// A = LLᵀ in place (LAPACK dpotrf): on success the lower triangle of A holds L, the strict
+/// upper triangle is left as it was. False when A is not square or not (numerically) positive
+/// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into
+/// its own preallocated buffers.
+bool cholesky_lower_in_place(Matrix& A);
 /// Makes OpenBLAS single-threaded for the whole process: OpenBLAS splits its work by its thread
 /// count, which changes the last bits of the result (issue 10 #17). Process state: the program
 /// calls it once at start (the CLI, the Python module via run_train, the benchmarks).
