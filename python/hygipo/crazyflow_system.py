@@ -5,17 +5,23 @@
 serves docs/protocol.md on stdin/stdout: each request's policy is flown in crazyflow's
 physics-based Crazyflie. What runs where (docs/crazyflow.md has the parameters):
 
-- every command period (the learner config's dt × command_substeps, 5 ms in the paper) the
-  adapter reads crazyflow's state, maps it to the spec's 18-vector [p, R (row-major), v, ω_body],
-  evaluates the requested policy (hygipo's own MLP code, hygipo._core) and, depending on
-  `--control`:
-  * ``force_torque`` (default): runs the onboard Mellinger velocity controller of the learner's
-    config (hygipo's own C++ controller, the code f_A runs) and hands its collective thrust and
-    body torques to crazyflow, whose mixer turns them into rotor speed commands (clipped to the
-    motor limits); crazyflow's first-order rotor dynamics, drag and propeller gyroscopic torque
-    then act on the body;
-- the command is held for the period; crazyflow integrates at `--sim-freq` (default 1000 Hz, an
-  integer number of sub-steps per period).
+- every command period (the learner config's simulation.dt × command_substeps: 5 ms in the
+  paper's simulation protocol, 20 ms in its hardware protocol) the adapter reads crazyflow's
+  state, maps it to the spec's 18-vector [p, R (row-major), v, ω_body] and evaluates the
+  requested policy (hygipo's own MLP code, hygipo._core); the velocity command is held for the
+  period;
+- every controller period (simulation.dt, 5 ms) it runs the onboard Mellinger velocity
+  controller of the learner's config on the current state (hygipo's own C++ controller, the
+  code f_A runs), and hands crazyflow, held for the controller period, either
+  * ``--control force_torque`` (default): its collective thrust and body torques, which
+    crazyflow's mixer turns into rotor speed commands clipped to the motor limits; or
+  * ``--control attitude``: its set-point (collective thrust and desired attitude R_d as roll,
+    pitch, yaw), tracked by crazyflow's firmware-like Mellinger attitude controller (500 Hz,
+    PWM gains, integral terms) instead of f_A's torque law;
+  crazyflow's first-order rotor dynamics, drag and propeller gyroscopic torque then act on the
+  body;
+- crazyflow integrates at `--sim-freq` (default 1000 Hz, an integer number of sub-steps per
+  controller period).
 - the floor is removed (the spec models no ground contact) and the rotors start at the thrust
   that holds the simulated drone's own weight (it was hovering), so a rollout starts in
   equilibrium; nothing in a rollout is random, so the request's seed is not used.
@@ -32,7 +38,7 @@ import sys
 from dataclasses import dataclass
 
 PROTOCOL, VERSION = "hygipo-rollout", 1
-CONTROL_MODES = ("force_torque",)
+CONTROL_MODES = ("force_torque", "attitude")
 
 
 def _protocol_stdout():
@@ -51,17 +57,17 @@ class CrazyflowSettings:
     control: str = "force_torque"       # see CONTROL_MODES
     sim_freq: int = 1000                # Hz, crazyflow's integration rate
 
-    def validate(self, command_period: float) -> None:
+    def validate(self, controller_period: float) -> None:
         if self.control not in CONTROL_MODES:
             raise ValueError(f"--control {self.control!r}: choose one of {', '.join(CONTROL_MODES)}")
         if self.dynamics != "first_principles":
             raise ValueError(f"--dynamics {self.dynamics!r}: thrust and torque commands need "
                              "crazyflow's first_principles dynamics (the others take attitude "
                              "commands and have no rotor model)")
-        substeps = self.sim_freq * command_period
+        substeps = self.sim_freq * controller_period
         if self.sim_freq <= 0 or abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
             raise ValueError(f"--sim-freq {self.sim_freq} Hz must be a positive multiple of the "
-                             f"command rate {1 / command_period:g} Hz")
+                             f"controller rate {1 / controller_period:g} Hz")
 
 
 class CrazyflowRollouts:
@@ -82,16 +88,18 @@ class CrazyflowRollouts:
 
         self.np, self.jnp = np, jnp
         self.quad = _core.Simulator(1.0, 1.0, config_path)  # the learner's controller and policy
-        self.command_period = self.quad.dt
-        settings.validate(self.command_period)
+        self.controller_period = self.quad.controller_period
+        self.controls_per_command = int(round(self.quad.dt / self.controller_period))
+        settings.validate(self.controller_period)
         self.settings = settings
         self.command_limit = self.quad.command_limit
         drone = Drone(settings.drone)
         dynamics = Dynamics(settings.dynamics)
-        control = Control.force_torque
+        control = Control(settings.control)
         kwargs = dict(drone=drone, dynamics=dynamics, control=control, freq=settings.sim_freq,
                       device="cpu")
-        kwargs["force_torque_freq"] = settings.sim_freq  # the held command is mixed every step
+        if control == Control.force_torque:
+            kwargs["force_torque_freq"] = settings.sim_freq  # the held wrench is mixed every step
         self.sim = Sim(**kwargs)
         self.sim.step_pipeline.pop("clip_floor_pos")
         self.sim.build_step_fn()
@@ -100,7 +108,7 @@ class CrazyflowRollouts:
         rpm2thrust = np.asarray(self.params["rpm2thrust"], dtype=float)
         hover_rpm = float(motor_force2rotor_vel(np.array([self.mass * 9.81 / 4]), rpm2thrust)[0])
         self.hover_rpm = hover_rpm
-        substeps = int(round(settings.sim_freq * self.command_period))
+        substeps = int(round(settings.sim_freq * self.controller_period))
         step = self.sim._step
 
         def pack(s):
@@ -111,11 +119,24 @@ class CrazyflowRollouts:
                            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)])
             return jnp.concatenate([s.pos[0, 0], R, s.vel[0, 0], s.ang_vel[0, 0]])
 
-        def command(data, wrench):
-            return F.force_torque_control(data, wrench.reshape(1, 1, 4))
+        if control == Control.force_torque:
+            def command(data, cmd):
+                return F.force_torque_control(data, cmd.reshape(1, 1, 4))
+            self._command = self.quad.controller
+        else:
+            from scipy.spatial.transform import Rotation
 
-        def advance(data, wrench):
-            data = step(command(data, wrench), n_steps=substeps)
+            def command(data, cmd):
+                return F.attitude_control(data, cmd.reshape(1, 1, 4))
+
+            def attitude_command(x, u):
+                sp = self.quad.attitude_setpoint(x, u)  # [F_T, R_d row-major]
+                rpy = Rotation.from_matrix(sp[1:].reshape(3, 3)).as_euler("xyz")
+                return np.concatenate([rpy, sp[:1]])  # crazyflow's [roll, pitch, yaw, thrust]
+            self._command = attitude_command
+
+        def advance(data, cmd):
+            data = step(command(data, cmd), n_steps=substeps)
             return data, pack(data.states)
 
         def start(data, p0):
@@ -145,14 +166,15 @@ class CrazyflowRollouts:
         data, x = self._start(self.sim.data, self.jnp.asarray(x0[:3]))
         states = np.full((horizon + 1, 18), np.nan)
         inputs = np.full((horizon, 3), np.nan)
-        states[0] = np.asarray(x)
+        states[0] = x = np.asarray(x)
         for t in range(horizon):
             u = np.asarray(policy(theta, states[t], ref))
             inputs[t] = u
-            wrench = self.quad.controller(states[t], u)
-            data, x = self._advance(data, self.jnp.asarray(wrench))
-            states[t + 1] = np.asarray(x)
-            if not np.all(np.isfinite(states[t + 1])):
+            for _ in range(self.controls_per_command):
+                data, x = self._advance(data, self.jnp.asarray(self._command(x, u)))
+                x = np.asarray(x)
+            states[t + 1] = x
+            if not np.all(np.isfinite(x)):
                 break
         self.sim.data = data
         return states, inputs

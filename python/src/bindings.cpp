@@ -57,6 +57,22 @@ class Simulator {
     out << wr.thrust, wr.torque;
     return out;
   }
+  /// The controller's set-point at state x for command v_cmd: [F_T (N), R_d row-major (9)], the
+  /// desired attitude (body → world, yaw 0) that the torque law of `controller` tracks. An
+  /// adapter hands it to a simulator's own attitude controller.
+  Vector attitude_setpoint(const Vector& x, const Vector& v_cmd) const {
+    check_size(x, 18, "x");
+    check_size(v_cmd, 3, "v_cmd");
+    const Eigen::Matrix<double, 18, 1> xs = x;
+    const Eigen::Vector3d us = v_cmd;
+    const auto sp =
+        quad::mellinger_setpoint<double>(cfg_.nominal.controller, cfg_.nominal.body.gravity, xs, us);
+    Vector out(10);
+    out[0] = sp.thrust;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) out[1 + 3 * r + c] = sp.attitude(r, c);
+    return out;
+  }
   /// (states (N+1)×18, policy outputs (N+1)×3) from the spec's start state, as `hygipo rollout`.
   py::tuple rollout(const Vector& theta, const Vector& waypoint) const {
     check_theta(theta);
@@ -115,6 +131,7 @@ class Simulator {
   Vector start_state() const { return bench_.task.initial_state; }
   int horizon() const { return bench_.task.horizon; }
   double dt() const { return cfg_.nominal.dt * cfg_.command_substeps; }  // command period
+  double controller_period() const { return cfg_.nominal.dt; }  // the onboard controller's step
   double command_limit() const { return cfg_.nominal.controller.command_limit; }
   double terminal_weight() const { return cfg_.task.terminal_position_weight; }
   double running_weight() const { return cfg_.task.running_position_weight; }
@@ -265,6 +282,7 @@ PYBIND11_MODULE(_core, m) {
            py::arg("inertia_scale") = 0.8, py::arg("config") = "")
       .def("step", &Simulator::step, py::arg("x"), py::arg("v_cmd"))
       .def("controller", &Simulator::controller, py::arg("x"), py::arg("v_cmd"))
+      .def("attitude_setpoint", &Simulator::attitude_setpoint, py::arg("x"), py::arg("v_cmd"))
       .def("rollout", &Simulator::rollout, py::arg("theta"), py::arg("waypoint"))
       .def("evaluate", &Simulator::evaluate, py::arg("theta"), py::arg("waypoints"))
       .def("policy_output", &Simulator::policy_output, py::arg("theta"), py::arg("x"),
@@ -275,6 +293,7 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("start_state", &Simulator::start_state)
       .def_property_readonly("horizon", &Simulator::horizon)
       .def_property_readonly("dt", &Simulator::dt)
+      .def_property_readonly("controller_period", &Simulator::controller_period)
       .def_property_readonly("command_limit", &Simulator::command_limit)
       .def_property_readonly("running_weight", &Simulator::running_weight)
       .def_property_readonly("terminal_weight", &Simulator::terminal_weight)

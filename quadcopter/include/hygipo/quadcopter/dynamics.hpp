@@ -75,16 +75,21 @@ struct Wrench {
   Vec3<T> torque;
 };
 
-/// Mellinger law (spec §2) at state x with command u. Derivatives follow the active branch of
-/// every clamp and max.
+/// The Mellinger law's set-point (spec §2 steps 0–3): collective thrust F_T [N] and desired
+/// attitude R_d (body → world, yaw 0) at state x for command u [m/s].
 template <class T>
-Wrench<T> mellinger(const ControllerParams& c, double gravity,
-                    const Eigen::Matrix<T, layout::kStateDim, 1>& x,
-                    const Eigen::Matrix<T, layout::kInputDim, 1>& u) {
+struct AttitudeSetpoint {
+  T thrust;
+  Mat3<T> attitude;
+};
+
+template <class T>
+AttitudeSetpoint<T> mellinger_setpoint(const ControllerParams& c, double gravity,
+                                       const Eigen::Matrix<T, layout::kStateDim, 1>& x,
+                                       const Eigen::Matrix<T, layout::kInputDim, 1>& u) {
   using std::sqrt;
   const Mat3<T> R = rotation_of<T>(x);
   const Vec3<T> v = x.template segment<3>(layout::kVelocity);
-  const Vec3<T> w = x.template segment<3>(layout::kAngularRate);
   const double mg = c.mass * gravity;
 
   Vec3<T> F_des;
@@ -99,10 +104,11 @@ Wrench<T> mellinger(const ControllerParams& c, double gravity,
     F_des[2] = T(c.min_vertical_force_factor * mg);
 
   const Vec3<T> z_body = R.col(2);
-  T thrust = F_des.dot(z_body);
+  AttitudeSetpoint<T> out;
+  out.thrust = F_des.dot(z_body);
   const double f_max = c.max_thrust_factor * mg;
-  if (value_of(thrust) < 0) thrust = T(0.0);
-  if (value_of(thrust) > f_max) thrust = T(f_max);
+  if (value_of(out.thrust) < 0) out.thrust = T(0.0);
+  if (value_of(out.thrust) > f_max) out.thrust = T(f_max);
 
   // Desired attitude with yaw 0: z_d along F_des (|F_des| ≥ F_des,z > 0, so the norm is safe),
   // y_d ⟂ (z_d, x_c) with x_c = e_x (z_d,z > 0, so z_d × x_c ≠ 0).
@@ -111,16 +117,28 @@ Wrench<T> mellinger(const ControllerParams& c, double gravity,
   Vec3<T> y_d = cross<T>(z_d, x_c);
   y_d /= sqrt(y_d.squaredNorm());
   const Vec3<T> x_d = cross<T>(y_d, z_d);
-  Mat3<T> R_d;
-  R_d.col(0) = x_d;
-  R_d.col(1) = y_d;
-  R_d.col(2) = z_d;
+  out.attitude.col(0) = x_d;
+  out.attitude.col(1) = y_d;
+  out.attitude.col(2) = z_d;
+  return out;
+}
+
+/// Mellinger law (spec §2) at state x with command u. Derivatives follow the active branch of
+/// every clamp and max.
+template <class T>
+Wrench<T> mellinger(const ControllerParams& c, double gravity,
+                    const Eigen::Matrix<T, layout::kStateDim, 1>& x,
+                    const Eigen::Matrix<T, layout::kInputDim, 1>& u) {
+  const AttitudeSetpoint<T> sp = mellinger_setpoint<T>(c, gravity, x, u);
+  const Mat3<T> R = rotation_of<T>(x);
+  const Vec3<T> w = x.template segment<3>(layout::kAngularRate);
+  const Mat3<T>& R_d = sp.attitude;
 
   // e_R = ½ vee(R_dᵀR − RᵀR_d), vee(S) = (S_21, S_02, S_10).
   const Mat3<T> E = R_d.transpose() * R - R.transpose() * R_d;
   const Vec3<T> e_R(T(0.5) * E(2, 1), T(0.5) * E(0, 2), T(0.5) * E(1, 0));
   Wrench<T> out;
-  out.thrust = thrust;
+  out.thrust = sp.thrust;
   for (int i = 0; i < 3; ++i) out.torque[i] = -c.kr[i] * e_R[i] - c.kw[i] * w[i];
   return out;
 }
