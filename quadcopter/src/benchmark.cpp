@@ -17,24 +17,11 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 }  // namespace
 
 void QuadParams::validate() const {
-  auto positive = [](double x, const char* name) {
-    if (!(x > 0 && std::isfinite(x))) throw InputError(std::string(name) + " must be > 0");
-  };
-  positive(body.mass, "nominal.mass");
-  for (int i = 0; i < 3; ++i) positive(body.inertia[i], "nominal.inertia");
-  positive(body.gravity, "simulation.gravity");
-  positive(dt, "simulation.dt");
-  positive(controller.mass, "controller.mass");
-  positive(controller.command_limit, "controller.command_limit");
-  positive(controller.max_thrust_factor, "controller.max_thrust_factor");
-  positive(controller.min_vertical_force_factor, "controller.min_vertical_force_factor");
-  for (int i = 0; i < 3; ++i) {
-    if (!(controller.kv[i] >= 0)) throw InputError("controller.kv must be >= 0");
-    if (!(controller.kr[i] >= 0)) throw InputError("controller.kr must be >= 0");
-    if (!(controller.kw[i] >= 0)) throw InputError("controller.kw must be >= 0");
-  }
+  BenchmarkConfig c;
+  c.nominal = *this;
+  check_config_ranges(c, {"simulation.dt", "simulation.gravity", "nominal.", "controller."});
   if (controller.min_vertical_force_factor >= controller.max_thrust_factor)
-    throw InputError("controller.min_vertical_force_factor must be below max_thrust_factor");
+    throw SettingError("controller.min_vertical_force_factor", "must be below controller.max_thrust_factor");
 }
 
 void apply_overrides(nlohmann::json& j, const std::vector<std::string>& overrides) {

@@ -203,6 +203,17 @@ void set_path(json& root, std::string_view key, json value) {
 }
 }  // namespace
 
+void check_config_ranges(const BenchmarkConfig& c, std::initializer_list<std::string_view> prefixes) {
+  SettingTable<C> rows;
+  for (const auto& f : benchmark_fields())
+    for (std::string_view p : prefixes)
+      if (f.key.substr(0, p.size()) == p) {
+        rows.push_back(f);
+        break;
+      }
+  fields::check(rows, c);
+}
+
 void BenchmarkConfig::validate() const {
   for_each_table(const_cast<BenchmarkConfig&>(*this), [](const auto& table, std::string_view prefix, auto& s) {
     try {

@@ -5,6 +5,7 @@
 #include <deque>
 #include <limits>
 
+#include "hygipo/quadcopter/benchmark.hpp"
 #include "hygipo/rng.hpp"
 
 namespace hygipo::quad {
@@ -40,24 +41,13 @@ void set_rotation(State& x, const Eigen::Matrix3d& R) {
 }  // namespace
 
 void HardwareSimSettings::validate() const {
-  auto bad = [](const std::string& m) { throw InputError("hardware." + m); };
-  if (!(physics_period > 0)) bad("physics_period must be > 0");
+  BenchmarkConfig c;
+  c.hardware = *this;
+  check_config_ranges(c, {"hardware."});
   if (ratio(controller_period, physics_period) == 0)
-    bad("controller_period must be an integer multiple of physics_period");
+    throw SettingError("hardware.controller_period", "must be an integer multiple of hardware.physics_period");
   if (ratio(command_period, controller_period) == 0)
-    bad("command_period must be an integer multiple of controller_period");
-  if (!(max_motor_thrust > 0)) bad("max_motor_thrust must be > 0");
-  if (!(arm_length > 0)) bad("arm_length must be > 0");
-  if (!(yaw_torque_ratio > 0)) bad("yaw_torque_ratio must be > 0");
-  if (!(motor_time_constant >= 0)) bad("motor_time_constant must be >= 0");
-  if (latency_periods < 0) bad("latency_periods must be >= 0");
-  if (!(position_noise >= 0 && attitude_noise >= 0 && angular_rate_noise >= 0 && velocity_noise >= 0))
-    bad("noise levels must be >= 0");
-  if (!(velocity_filter > 0 && velocity_filter <= 1)) bad("velocity_filter must be in (0, 1]");
-  if (!(extra_mass >= 0)) bad("extra_mass must be >= 0");
-  if (!(extra_inertia_scale > 0 && mass_scale > 0 && inertia_scale > 0)) bad("scales must be > 0");
-  if (!(start_position_std >= 0 && start_velocity_std >= 0 && start_attitude_std >= 0))
-    bad("start_*_std must be >= 0");
+    throw SettingError("hardware.command_period", "must be an integer multiple of hardware.controller_period");
 }
 
 HardwareLikeSystem::HardwareLikeSystem(QuadParams nominal, HardwareSimSettings settings)

@@ -53,6 +53,12 @@ struct BenchmarkConfig {
   void validate() const;
 };
 
+/// The config table's range rules (its only owner) for the keys that start with one of
+/// `prefixes`, applied to `c`; throws SettingError with the key. QuadParams and
+/// HardwareSimSettings check their fields through it, so a struct built in code obeys the same
+/// ranges as a config file.
+void check_config_ranges(const BenchmarkConfig& c, std::initializer_list<std::string_view> prefixes);
+
 /// Loads a config file over the defaults. Unknown keys, wrong types and out-of-range values
 /// throw InputError naming the file, the key and the fix.
 BenchmarkConfig load_config(const std::string& path);
