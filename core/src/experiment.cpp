@@ -110,7 +110,14 @@ std::vector<Trajectory> TrialRunner::evaluate(const Vector& theta,
   double cost = 0, dist = 0, dist2 = 0;
   int good = 0;
   m.test_diverged = 0;
+  m.test_undelivered = 0;
   for (const auto& tr : trajs) {
+    if (!tr.failure.empty()) {
+      // Not delivered: says nothing about θ, so neither a divergence nor part of the means.
+      ++m.test_undelivered;
+      if (m.delivery_failure.empty()) m.delivery_failure = tr.failure;
+      continue;
+    }
     if (!tr.is_finite()) {
       ++m.test_diverged;
       continue;
@@ -174,8 +181,9 @@ void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
   while (!s.finished() && s.completed_updates < trial_.updates) {
     IterationMetrics m;
     m.update = s.completed_updates + 1;
-    m.samples = s.history.back().samples + trial_.batch_size;
     const std::vector<Trajectory> usable = training_batch(s, m);
+    // Samples are rollouts the real system delivered (diverged ones included: they were flown).
+    m.samples = s.history.back().samples + trial_.batch_size - m.batch_failed;
     UpdateSummary& u = m.update_summary;
     if (m.batch_diverged > 0 && s.previous_theta.size() > 0) {
       // The last step produced diverging rollouts: undo it and tighten the trust region.

@@ -168,7 +168,7 @@ const std::vector<Field<M>>& metric_fields() {
   static const std::vector<Field<M>> fields = {
       {"update", "", "updates done before this evaluation",
        [](const M& m) { return count(m.update); }, [](M& m, const FieldValue& v) { m.update = as_int(v); }},
-      {"samples", "", "real rollouts used for learning so far",
+      {"samples", "", "batch rollouts the real system delivered so far (undelivered ones do not count)",
        [](const M& m) { return count(m.samples); }, [](M& m, const FieldValue& v) { m.samples = as_int(v); }},
       {"learning_cost", "", "mean J of the batch rolled out with the pre-update θ",
        [](const M& m) { return real(m.learning_cost); },
@@ -184,6 +184,9 @@ const std::vector<Field<M>>& metric_fields() {
       {"test_diverged", "", "test rollouts that diverged (left out of the means)",
        [](const M& m) { return count(m.test_diverged); },
        [](M& m, const FieldValue& v) { m.test_diverged = as_int(v); }},
+      {"test_undelivered", "", "test rollouts the real system did not deliver (left out of the means)",
+       [](const M& m) { return count(m.test_undelivered); },
+       [](M& m, const FieldValue& v) { m.test_undelivered = as_int(v); }},
       {"batch_diverged", "", "batch rollouts that diverged",
        [](const M& m) { return count(m.batch_diverged); },
        [](M& m, const FieldValue& v) { m.batch_diverged = as_int(v); }},
@@ -254,7 +257,7 @@ const std::vector<Field<M>>& metric_fields() {
        [](M& m, const FieldValue& v) { m.update_summary.outcome = enum_from(v, &update_outcome_from); }, true},
       {"attempt_outcomes", "", "outcome of each attempt in order, joined by >",
        [](const M& m) -> FieldValue { return attempt_chain(m.update_summary); }, nullptr, true},
-      {"delivery_failure", "", "why the first undelivered batch rollout failed (empty: none)",
+      {"delivery_failure", "", "why the first undelivered rollout failed (batch, else test; empty: none)",
        [](const M& m) -> FieldValue { return m.delivery_failure; },
        [](M& m, const FieldValue& v) { m.delivery_failure = std::get<std::string>(v); }},
   };
@@ -321,7 +324,8 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
     throw InputError("checkpoint " + source + ": format version " +
                      (version == j.end() ? std::string("(none)") : version->dump()) +
                      ", this hygipo reads version " + std::to_string(kCheckpointVersion) +
-                     " only (version 1 held options that were removed); start a new run, or "
+                     " only (version 1 held options that were removed, version 2 counted "
+                     "undelivered test rollouts as diverged); start a new run, or "
                      "finish this one with the hygipo that wrote it");
   auto at = [&](const char* key) -> const json& {
     const auto it = j.find(key);
@@ -404,6 +408,14 @@ std::string fields_markdown() {
          markdown_table(metric_fields()) +
          "\nEntries of each `history[i].attempts[j]` (one per trust radius tried):\n\n" +
          markdown_table(attempt_fields());
+}
+
+std::string no_test_result(const IterationMetrics& m) {
+  if (std::isfinite(m.terminal_mean)) return "";
+  std::string s = "no usable test rollout: " + std::to_string(m.test_diverged) + " diverged, " +
+                  std::to_string(m.test_undelivered) + " not delivered";
+  if (m.test_undelivered > 0 && !m.delivery_failure.empty()) s += " (first: " + m.delivery_failure + ")";
+  return s;
 }
 
 std::string describe_update(const IterationMetrics& m) {

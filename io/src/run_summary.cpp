@@ -51,6 +51,10 @@ nlohmann::json summary_json(const std::vector<TrialState>& trials, const TrialSe
   s["final_terminal_distance"] = mean_std_json(fdist);
   s["final_test_cost"] = mean_std_json(fcost);
   s["final_samples"] = fsamples;
+  s["no_result"] = json::array();
+  for (const auto& t : trials)
+    if (!t.history.empty() && !no_test_result(t.history.back()).empty())
+      s["no_result"].push_back({{"trial", t.trial}, {"reason", no_test_result(t.history.back())}});
   s["stopped_early"] = json::array();
   for (const auto& t : trials)
     if (t.termination == TrialTermination::ConsecutiveFailures)
@@ -94,6 +98,18 @@ std::string test_trajectories_csv(const std::vector<Trajectory>& tests, const Po
     csv += trajectory_csv(tests[i], policy_outputs(policy, theta, tests[i]), step_seconds, true,
                           static_cast<int>(i));
   return csv;
+}
+
+std::string no_result_message(const std::vector<TrialState>& trials) {
+  std::string s;
+  for (const auto& t : trials)
+    if (!t.history.empty() && !no_test_result(t.history.back()).empty())
+      s += (s.empty() ? "" : "; ") + std::string("trial ") + std::to_string(t.trial) + ": " +
+           no_test_result(t.history.back());
+  if (s.empty()) return s;
+  return "the final test evaluation gave no terminal distance (" + s +
+         "); the run has no result. Undelivered rollouts: see the real system's messages above; "
+         "diverged ones: the learned policy fails on the test waypoints";
 }
 
 }  // namespace hygipo::io

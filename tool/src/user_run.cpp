@@ -186,8 +186,12 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
     if (!o.quiet) {
       std::ostringstream line;
       line << "[trial " << st.trial + 1 << "/" << p.trials << "] update " << m.update << "/"
-           << p.trial.updates << "  samples " << m.samples << "  test distance "
-           << m.terminal_mean << " ± " << m.terminal_std << "  test cost " << m.test_cost;
+           << p.trial.updates << "  samples " << m.samples;
+      if (const std::string none = io::no_test_result(m); !none.empty())
+        line << "  " << none;
+      else
+        line << "  test distance " << m.terminal_mean << " ± " << m.terminal_std << "  test cost "
+             << m.test_cost;
       if (m.update > 0) line << "  [" << io::describe_update(m) << "]";
       std::cout << line.str() << std::endl;
     }
@@ -197,6 +201,8 @@ json run_user_problem(const UserProblem& p_in, const UserRunOptions& o) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   json summary = io::summary_json(done, p.trial, wall);
   write_text_file_atomic((dir / "summary.json").string(), summary.dump(2) + "\n");
+  if (const std::string none = io::no_result_message(done); !none.empty())
+    throw std::runtime_error(none + "; wrote " + dir.string());
   return summary;
 }
 

@@ -29,7 +29,8 @@ struct TrialSettings {
   void validate() const;
 };
 
-/// Metrics of one evaluation point (spec §6): after `update` updates and `samples` real rollouts.
+/// Metrics of one evaluation point (spec §6): after `update` updates and `samples` real rollouts
+/// delivered for learning.
 struct IterationMetrics {
   int update = 0;
   int samples = 0;
@@ -37,9 +38,10 @@ struct IterationMetrics {
   double test_cost = 0;             ///< mean J over the test rollouts
   double terminal_mean = 0, terminal_std = 0;  ///< terminal distance over the test references
   int test_diverged = 0;            ///< test rollouts that diverged (excluded from the means)
+  int test_undelivered = 0;         ///< test rollouts the real system did not deliver (excluded)
   int batch_diverged = 0;           ///< batch rollouts that diverged
   int batch_failed = 0;             ///< batch rollouts the real system could not deliver
-  std::string delivery_failure;     ///< the first undelivered rollout's reason (empty: none)
+  std::string delivery_failure;     ///< the first undelivered (batch, else test) rollout's reason
   UpdateSummary update_summary;     ///< outcome None at update 0
   double rollout_seconds = 0;       ///< wall time of the batch rollouts
   double test_seconds = 0;

@@ -15,7 +15,7 @@
 namespace hygipo::io {
 
 /// Version of the checkpoint format; older checkpoints are refused with a message.
-inline constexpr int kCheckpointVersion = 2;
+inline constexpr int kCheckpointVersion = 3;
 
 using FieldValue = std::variant<double, long long, bool, std::string>;
 
@@ -41,6 +41,9 @@ TrialState trial_state_from_json(const nlohmann::json& j, const std::string& sou
 std::string metrics_csv(const TrialState& s);
 /// Markdown tables of metric_fields() and attempt_fields() (docs/formats.md holds them).
 std::string fields_markdown();
+/// "" when the evaluation has a terminal distance; else, for a person, why it has none
+/// ("no usable test rollout: 2 diverged, 2 not delivered (first: …)").
+std::string no_test_result(const IterationMetrics& m);
 /// One line for a person: what an update did (outcome, attempts, dropped rollouts).
 std::string describe_update(const IterationMetrics& m);
 

@@ -16,6 +16,11 @@ namespace hygipo::io {
 nlohmann::json summary_json(const std::vector<TrialState>& trials, const TrialSettings& trial,
                             double wall_seconds);
 
+/// "" when every trial's final evaluation has a terminal distance; else one message naming the
+/// trials without one and why (summary.json lists them under "no_result"). A run with such a
+/// trial has no result to report and must not end as a success.
+std::string no_result_message(const std::vector<TrialState>& trials);
+
 /// Policy outputs h(x_t) at every state of the trajectory (NaN where the state is not finite;
 /// the output at the last state is not applied).
 Matrix policy_outputs(const Policy& policy, const Vector& theta, const Trajectory& tr);
