@@ -149,6 +149,9 @@ int main(int argc, char** argv) {
   } catch (const hygipo::InputError& e) {
     std::cerr << "hygipo: error: " << e.what() << "\n";
     return 2;
+  } catch (const hygipo::RealSystemError& e) {
+    std::cerr << "hygipo: error: " << e.what() << "\n";
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << "hygipo: internal error: " << e.what() << "\n";
     return 1;

@@ -129,9 +129,14 @@ def model_system(model, divergence_bound: float = 1e6):
     return _core.ModelRealSystem(model, float(divergence_bound))
 
 
-def external_process(command: Sequence[str], policy: MlpPolicy, timeout_seconds: float = 60.0):
-    """A real system behind a process speaking the hygipo-rollout protocol (docs/protocol.md)."""
-    return _core.ExternalSystem(list(command), float(timeout_seconds), policy)
+def external_process(command: Sequence[str], policy: MlpPolicy, timeout_seconds: float = 60.0,
+                     **options):
+    """A real system behind a process speaking the hygipo-rollout protocol (docs/protocol.md).
+
+    ``options``: the config's ``real.*`` process settings by name (docs/formats.md):
+    ``startup_timeout_seconds``, ``working_directory``, ``max_restarts``, ``shutdown_seconds``,
+    ``processes``."""
+    return _core.ExternalSystem(list(command), float(timeout_seconds), policy, **options)
 
 
 # ---------------------------------------------------------------------------------------------

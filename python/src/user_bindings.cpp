@@ -364,14 +364,28 @@ void register_user_api(py::module_& m) {
            py::arg("divergence_bound") = 1e6);
   py::class_<ExternalSystem, RealSystem, std::shared_ptr<ExternalSystem>>(m, "ExternalSystem")
       .def(py::init([](std::vector<std::string> command, double timeout,
-                       std::shared_ptr<const MlpPolicy> policy) {
+                       std::shared_ptr<const MlpPolicy> policy, double startup_timeout,
+                       std::string working_directory, int max_restarts, double shutdown_seconds,
+                       int processes) {
              if (!policy) throw InputError("ExternalSystem: a policy is required");
              const int n = policy->state_dim(), mdim = policy->output_dim();
+             ExternalProcessOptions o;
+             o.startup_timeout_seconds = startup_timeout;
+             o.working_directory = std::move(working_directory);
+             o.max_restarts = max_restarts;
+             o.shutdown_seconds = shutdown_seconds;
+             o.processes = processes;
              return std::make_shared<ExternalSystem>(
                  std::move(command), timeout,
-                 [policy](const Vector& th) { return policy_to_json(*policy, th); }, n, mdim);
+                 [policy](const Vector& th) { return policy_to_json(*policy, th); }, n, mdim,
+                 nlohmann::json::object(), std::move(o));
            }),
-           py::arg("command"), py::arg("timeout_seconds"), py::arg("policy"));
+           py::arg("command"), py::arg("timeout_seconds"), py::arg("policy"),
+           py::arg("startup_timeout_seconds") = ExternalProcessOptions{}.startup_timeout_seconds,
+           py::arg("working_directory") = ExternalProcessOptions{}.working_directory,
+           py::arg("max_restarts") = ExternalProcessOptions{}.max_restarts,
+           py::arg("shutdown_seconds") = ExternalProcessOptions{}.shutdown_seconds,
+           py::arg("processes") = ExternalProcessOptions{}.processes);
 
   py::class_<ReferenceSampler, std::shared_ptr<ReferenceSampler>>(m, "ReferenceSampler")
       .def("sample", [](const ReferenceSampler& s, std::uint64_t seed) {

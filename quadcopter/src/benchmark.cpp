@@ -109,8 +109,13 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
         c.external_command, c.external_timeout,
         [policy](const Vector& theta) { return policy_to_json(*policy, theta); },
         layout::kStateDim, layout::kInputDim,
-        // Where f_A clamps: a process that clamps elsewhere refuses the request (serve, bridge).
-        nlohmann::json{{"command_limit", c.nominal.controller.command_limit}});
+        // What f_A assumes about the system: where it clamps commands, the onboard controller
+        // it models and the command period. A process whose controller differs refuses the
+        // request (serve; the bridge checks command_limit).
+        nlohmann::json{{"command_limit", c.nominal.controller.command_limit},
+                       {"controller", config_to_json(c)["controller"]},
+                       {"command_period", b.command_period}},
+        c.external);
   } else {
     b.real = std::make_shared<ModelRealSystem>(b.real_model);
   }

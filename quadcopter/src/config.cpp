@@ -144,6 +144,7 @@ const SettingTable<C>& benchmark_fields() {
 template <class Config, class F>
 void for_each_table(Config& c, F&& f) {
   f(benchmark_fields(), std::string_view(""), c);
+  f(external_process_fields(), std::string_view("real."), c.external);
   f(trust_region_fields(), std::string_view("trust_region."), c.learner.trust_region);
   f(qp_fields(), std::string_view("qp."), c.learner.qp);
   f(learner_fields(), std::string_view("learner."), c.learner);

@@ -1,6 +1,7 @@
 // `hygipo serve`: the built-in simulators as an external real system (protocol
 // "hygipo-rollout" v1, docs/protocol.md): one JSON request per stdin line, one reply per
 // stdout line. Training through it gives the same results as training in-process.
+#include <cmath>
 #include <cstdint>
 #include <iostream>
 
@@ -51,6 +52,37 @@ std::uint64_t seed_of(const nlohmann::json& j) {
   return v.get<std::uint64_t>();
 }
 
+/// The learner's model f_A assumes the onboard controller (its controller section) and the
+/// command period it sends; this system flies with the served config's. If they differ, f_A
+/// would predict another closed loop than the one that flies and the learner's gradients would
+/// be wrong for every request: refuse to fly, naming the first differing setting.
+void check_model_assumptions(const nlohmann::json& req, const nlohmann::json& served_controller,
+                             double served_period) {
+  if (req.contains("controller")) {
+    const nlohmann::json& theirs = req["controller"];
+    if (!theirs.is_object())
+      throw InputError("\"controller\" must be an object (the learner's controller section)");
+    for (const auto& [key, mine] : served_controller.items())
+      if (!theirs.contains(key) || theirs[key] != mine)
+        throw InputError("the learner's controller." + key + " " +
+                         (theirs.contains(key) ? theirs[key].dump() : std::string("(not sent)")) +
+                         " differs from this system's " + mine.dump() +
+                         " (the controller that flies): give both configs the same controller section");
+    for (const auto& [key, value] : theirs.items())
+      if (!served_controller.contains(key))
+        throw InputError("the learner's controller." + key + " is unknown to this system; "
+                         "serve with a hygipo that has the same controller settings");
+  }
+  if (req.contains("command_period")) {
+    const nlohmann::json& p = req["command_period"];
+    // Relative tolerance 1e-12: both sides compute dt · command_substeps.
+    if (!p.is_number() || std::abs(p.get<double>() - served_period) > 1e-12 * served_period)
+      throw InputError("the learner's command period " + p.dump() + " s differs from this system's " +
+                       nlohmann::json(served_period).dump() +
+                       " s: give both configs the same simulation.dt and simulation.command_substeps");
+  }
+}
+
 /// Columns of m as arrays; non-finite entries (a diverged rollout) as null.
 nlohmann::json columns(const Matrix& m) {
   nlohmann::json out = nlohmann::json::array();
@@ -72,12 +104,15 @@ int run_serve(const ServeOptions& o) {
                      "(\"model\" or \"hardware\")");
   const quad::Benchmark bench = quad::make_benchmark(cfg);
   const Index n = bench.task.initial_state.size();
+  const nlohmann::json served_controller = quad::config_to_json(cfg)["controller"];
   std::string line;
   while (std::getline(std::cin, line)) {
     nlohmann::json rep = {{"protocol", "hygipo-rollout"}, {"version", 1}};
     try {
       const nlohmann::json req = parse_json_text(line, "request");
       if (!req.is_object()) throw InputError("request is not a JSON object");
+      // The learner is stopping (docs/protocol.md, "Shutdown"): nothing to land, exit.
+      if (req.contains("type") && req["type"] == "shutdown") return 0;
       if (req.contains("id")) rep["id"] = req["id"];
       // Compared as JSON values: value<int>("version") would wrap 2^32 + 1 to 1.
       if (!req.contains("protocol") || req["protocol"] != "hygipo-rollout" ||
@@ -100,6 +135,7 @@ int run_serve(const ServeOptions& o) {
                            " (it clamps commands there): give both configs the same "
                            "controller.command_limit");
       }
+      check_model_assumptions(req, served_controller, bench.command_period);
       const Trajectory tr = bench.real->rollout_seeded(
           *bench.policy, pf.theta, vector_of(req, "start_state", n), vector_of(req, "reference", n),
           horizon, seed_of(req));

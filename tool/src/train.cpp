@@ -218,6 +218,9 @@ int run_train(const TrainOptions& o) {
   } catch (const OutputError& e) {
     throw OutputError(std::string(e.what()) + "; what was computed before is saved, continue with: "
                       "hygipo train --resume " + shell_quote(dir.string()));
+  } catch (const RealSystemError& e) {
+    throw RealSystemError(std::string(e.what()) + "; the run is saved up to its last evaluation, "
+                          "continue with: hygipo train --resume " + shell_quote(dir.string()));
   }
 }
 
@@ -259,8 +262,12 @@ int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::
       std::ostringstream line;
       line << std::fixed << std::setprecision(4) << "[trial " << st.trial + 1 << "/" << cfg.trials
            << "] update " << std::setw(3) << m.update << "/" << cfg.trial.updates << "  samples "
-           << std::setw(4) << m.samples << "  test distance " << m.terminal_mean << " ± "
-           << m.terminal_std << " m  test cost " << std::setprecision(2) << m.test_cost;
+           << std::setw(4) << m.samples;
+      if (const std::string none = io::no_test_result(m); !none.empty())
+        line << "  " << none;
+      else
+        line << "  test distance " << m.terminal_mean << " ± " << m.terminal_std
+             << " m  test cost " << std::setprecision(2) << m.test_cost;
       if (m.update > 0)
         line << "  radius " << std::setprecision(4) << m.update_summary.final_attempt().radius
              << "  " << format_seconds(m.update_summary.total_seconds) << "  ["
@@ -278,6 +285,10 @@ int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::
   set_interrupt_message("after all trials finished; the results in " + dir.string() +
                         " are complete (only the plots may be missing: " HYGIPO_PLOT_SCRIPT " " +
                         shell_quote(dir.string()) + ")");
+  if (const std::string none = io::no_result_message(states); !none.empty()) {
+    std::cerr << "hygipo: error: " << none << "; wrote " << dir.string() << "\n";
+    return 4;
+  }
   std::cout << std::fixed << std::setprecision(4) << "hygipo: " << states.size() << " trial(s), "
             << "final terminal distance " << summary["final_terminal_distance"]["mean"].get<double>()
             << " ± " << summary["final_terminal_distance"]["std"].get<double>() << " m after "

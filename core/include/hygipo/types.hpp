@@ -19,6 +19,14 @@ class InputError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+/// The real system cannot deliver rollouts any more (e.g. an external process that failed after
+/// every allowed restart): the trial cannot continue. The message says what failed and how to
+/// fix it; the tool saves nothing new (the last checkpoint stays valid) and exits 1.
+class RealSystemError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 /// A settings struct's validate() found a field breaking a rule. `key` is the field's name
 /// within its struct (e.g. "min_radius"); the layer that read the settings knows where the
 /// struct lives (a config section, a Python argument) and prefixes it.

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "hygipo/experiment.hpp"
+#include "hygipo/external_system.hpp"
 #include "hygipo/held_input_model.hpp"
 #include "hygipo/quadcopter/hardware_sim.hpp"
 #include "hygipo/mlp_policy.hpp"
@@ -41,6 +42,7 @@ struct BenchmarkConfig {
   std::string real_system = "model";
   std::vector<std::string> external_command;  ///< argv of the external process
   double external_timeout = 60.0;             ///< s, longest wait for one rollout
+  ExternalProcessOptions external;            ///< start-up, restarts, shutdown, processes
   HardwareSimSettings hardware;
   TaskConfig task;
   std::vector<int> hidden_layers{32, 32};
