@@ -178,7 +178,10 @@ class Bridge:
                     break
                 u = policy(x, ref)
                 cmd = np.clip(u, -self.cfg.max_command, self.cfg.max_command)
-                inputs.append(cmd)  # what the drone was sent, not the unclipped policy output
+                # The policy's raw output, before the clip: the learner's f_A clamps at the same
+                # limit, so at a raw u beyond it ∂f/∂u = 0, as on the drone; the clipped value
+                # (exactly at the limit) would be linearized as if the command still acted.
+                inputs.append(u)
                 if self.cfg.mode == "full_state":
                     # The firmware's Mellinger tracks full-state setpoints, not velocity alone:
                     # the position setpoint integrates the commanded velocity.
@@ -228,10 +231,22 @@ class Bridge:
         return rep
 
 
+def _is_shutdown(line: str) -> bool:
+    """The learner's {"type": "shutdown"} line (docs/protocol.md, "Shutdown")."""
+    try:
+        msg = json.loads(line)
+    except ValueError:
+        return False
+    return isinstance(msg, dict) and msg.get("type") == "shutdown"
+
+
 def serve(bridge: Bridge, stdin: TextIO = sys.stdin, stdout: TextIO = sys.stdout) -> None:
-    """The protocol loop; lands and stops the motors when the input ends or on Ctrl-C."""
+    """The protocol loop; lands and stops the motors on the learner's shutdown request, when
+    the input ends or on Ctrl-C."""
     try:
         for line in stdin:
+            if _is_shutdown(line):
+                break
             stdout.write(json.dumps(bridge.handle(line)) + "\n")
             stdout.flush()
     finally:

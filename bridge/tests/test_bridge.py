@@ -166,16 +166,28 @@ def test_bad_config_is_rejected():
         make()[1].fly(None, np.r_[[5.0, 0, 0.5], np.zeros(15)], np.zeros(18), 10)
 
 
-def test_reply_inputs_are_the_commands_sent(theta):
-    # Large weights saturate the command: the reply must carry what was sent (clipped), not the
-    # policy's unclipped output, or the learner's residual and ∂f/∂u are computed at the wrong u.
+def test_reply_inputs_are_the_raw_policy_outputs(theta):
+    # Large weights saturate the command: the drone is sent the clipped command, the reply
+    # carries the policy's raw output (docs/protocol.md): f_A clamps at the same limit, so the
+    # learner linearizes with ∂f/∂u = 0 beyond it, as on the drone; at the clipped value it
+    # would treat the command as still acting.
     fake, bridge = make("velocity", learner_limit=0.3)
     rep = bridge.handle(request(np.asarray(theta) * 20.0, horizon=30))
     assert "error" not in rep, rep
     sent = np.array([c[2] for c in fake.commands])
     reported = np.array(rep["inputs"])
-    assert np.abs(sent).max() == pytest.approx(0.3)  # the clip was active
-    np.testing.assert_array_equal(reported, sent)
+    assert np.abs(reported).max() > 0.3  # the clip was active
+    np.testing.assert_array_equal(np.clip(reported, -0.3, 0.3), sent)
+
+
+def test_shutdown_request_lands_and_ends_the_loop(theta):
+    fake, bridge = make("velocity")
+    lines = [json.dumps(request(theta, horizon=5)), json.dumps({"type": "shutdown"}),
+             json.dumps(request(theta, horizon=5))]
+    out = io.StringIO()
+    serve(bridge, io.StringIO("\n".join(lines) + "\n"), out)
+    assert len(out.getvalue().splitlines()) == 1  # the request after the shutdown is not served
+    assert not bridge.airborne
 
 
 def test_limit_must_match_the_learners_command_limit():
