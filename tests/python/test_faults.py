@@ -2,6 +2,7 @@
 write, unwritable locations and full disks (exit 2 naming the path and the system's reason, no
 partial .tmp, no directory left behind), one run per output directory, and SIGINT/SIGTERM
 printing where the run stands and the resume command."""
+import json
 import os
 import pathlib
 import resource
@@ -185,3 +186,38 @@ def test_signal_prints_where_the_run_stands_and_the_resume_command(hygipo_binary
     resumed = run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet",
                   "--stop-after-updates", "1")
     assert resumed.returncode == 3, resumed.stderr
+
+
+# --- issue 14 #5: an external process that never delivers -----------------------------------
+
+def external(binary, config, mode):
+    """--set arguments: the real system is tests/fault_server.py MODE in front of `serve`."""
+    command = [sys.executable, str(ROOT / "tests" / "fault_server.py"), mode, "", "--",
+               binary, "serve", "--config", str(config)]
+    return ["--set", 'real.system="external"', "--set", "real.command=" + json.dumps(command)]
+
+
+def test_process_printing_at_import_stops_the_run_with_the_line_quoted(hygipo_binary,
+                                                                        small_config, tmp_path):
+    # "Failed to import warp" on stdout before every reply: the run must stop with exit 1 and
+    # the offending line, not restart for every request and finish with "nan ± nan", exit 0.
+    proc = run(hygipo_binary, "train", "--config", small_config, "--out", tmp_path / "run",
+               "--no-plots", *external(hygipo_binary, small_config, "banner"))
+    assert proc.returncode == 1, (proc.returncode, proc.stderr)
+    assert 'reply is not a JSON object: "Failed to import warp' in proc.stderr, proc.stderr
+    assert "real.max_restarts" in proc.stderr and "--resume" in proc.stderr, proc.stderr
+    assert "nan" not in proc.stdout, proc.stdout
+
+
+def test_run_without_any_delivered_test_rollout_is_not_a_success(hygipo_binary, small_config,
+                                                                 tmp_path):
+    # Every request gets an error reply: nothing is learned, nothing is measured. The progress
+    # lines say so, the run exits 4 and summary.json lists the trial under no_result.
+    proc = run(hygipo_binary, "train", "--config", small_config, "--out", tmp_path / "run",
+               "--no-plots", *external(hygipo_binary, small_config, "always_error"))
+    assert proc.returncode == 4, (proc.returncode, proc.stderr)
+    assert "nan" not in proc.stdout, proc.stdout
+    assert "no usable test rollout: 0 diverged, 2 not delivered" in proc.stdout, proc.stdout
+    assert "the run has no result" in proc.stderr, proc.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [r["trial"] for r in summary["no_result"]] == [0]
