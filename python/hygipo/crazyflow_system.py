@@ -87,12 +87,15 @@ class CrazyflowRollouts:
         from hygipo import _core
 
         self.np, self.jnp = np, jnp
+        with open(config_path, encoding="utf-8") as f:
+            self._config = json.load(f)
+        self._controllers: dict = {}
         self.quad = _core.Simulator(1.0, 1.0, config_path)  # the learner's controller and policy
+        self._controller_key = None
         self.controller_period = self.quad.controller_period
         self.controls_per_command = int(round(self.quad.dt / self.controller_period))
         settings.validate(self.controller_period)
         self.settings = settings
-        self.command_limit = self.quad.command_limit
         drone = Drone(settings.drone)
         dynamics = Dynamics(settings.dynamics)
         control = Control(settings.control)
@@ -122,7 +125,7 @@ class CrazyflowRollouts:
         if control == Control.force_torque:
             def command(data, cmd):
                 return F.force_torque_control(data, cmd.reshape(1, 1, 4))
-            self._command = self.quad.controller
+            self._command = lambda x, u: self.quad.controller(x, u)
         else:
             from scipy.spatial.transform import Rotation
 
@@ -150,6 +153,30 @@ class CrazyflowRollouts:
 
         self._advance = jax.jit(advance)
         self._start = jax.jit(start)
+
+    def use_controller(self, section) -> None:
+        """Fly the onboard controller a request names (its `controller` object, the learner's
+        controller section): the adapter hosts that controller, so it takes the learner's
+        settings rather than refusing a difference from its own --config."""
+        if not isinstance(section, dict):
+            raise ValueError('"controller" must be an object (the learner\'s controller section)')
+        key = json.dumps(section, sort_keys=True)
+        if key == self._controller_key:
+            return
+        if key not in self._controllers:
+            import tempfile
+            from hygipo import _core
+            config = dict(self._config, controller=section)
+            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+                json.dump(config, f)
+            try:
+                self._controllers[key] = _core.Simulator(1.0, 1.0, f.name)
+            except _core.InputError as e:
+                raise ValueError(f"the request's controller section: {e}") from None
+            finally:
+                os.unlink(f.name)
+        self.quad = self._controllers[key]
+        self._controller_key = key
 
     def check_start(self, x0):
         np = self.np
@@ -209,10 +236,17 @@ def handle(rollouts: CrazyflowRollouts, line: str, cache: dict) -> dict:
         rep["id"] = req.get("id")
         if req.get("protocol") != PROTOCOL or req.get("version") != VERSION:
             raise ValueError(f"request is not protocol {PROTOCOL} version {VERSION}")
-        if "command_limit" in req and req["command_limit"] != rollouts.command_limit:
+        if "controller" in req:
+            rollouts.use_controller(req["controller"])
+        elif "command_limit" in req and req["command_limit"] != rollouts.quad.command_limit:
             raise ValueError(f"the learner's controller.command_limit {req['command_limit']} differs "
-                             f"from {rollouts.command_limit} in this adapter's --config: start it "
-                             "with the learner's config")
+                             f"from {rollouts.quad.command_limit} in this adapter's --config: start "
+                             "it with the learner's config")
+        period = req.get("command_period", rollouts.quad.dt)
+        if not isinstance(period, (int, float)) or abs(period - rollouts.quad.dt) > 1e-12:
+            raise ValueError(f"the learner's command period {period} s differs from this "
+                             f"adapter's {rollouts.quad.dt} s (simulation.dt × command_substeps "
+                             "of its --config): start it with the learner's config")
         policy = _policy_from(req["policy"], cache)
         theta = np.asarray(req["policy"]["theta"], dtype=float)
         horizon = int(req["horizon"])
@@ -245,6 +279,11 @@ def main(argv=None) -> int:
         return 2
     cache: dict = {}
     for line in sys.stdin:
+        try:
+            if json.loads(line).get("type") == "shutdown":  # the learner is done: exit cleanly
+                break
+        except (ValueError, AttributeError):
+            pass  # handle() answers with the error
         out.write(json.dumps(handle(rollouts, line, cache)) + "\n")
         out.flush()
     return 0

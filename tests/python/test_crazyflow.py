@@ -26,8 +26,9 @@ def adapter():
     p = subprocess.Popen([CF_PYTHON, "-m", "hygipo.crazyflow_system", "--config", CONFIG],
                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     yield p
-    p.stdin.close()
-    p.wait(timeout=30)
+    p.stdin.write(json.dumps({"protocol": "hygipo-rollout", "version": 1, "type": "shutdown"}) + "\n")
+    p.stdin.flush()
+    assert p.wait(timeout=30) == 0  # exits on the learner's shutdown request
 
 
 QUAD = _core.Simulator(1.0, 1.0, CONFIG)
@@ -78,9 +79,19 @@ def test_zero_policy_starts_in_equilibrium_and_sinks_symmetrically(adapter):
     assert np.abs(X[:, [0, 1]]).max() < 1e-9 and np.abs(X[:, 15:]).max() < 1e-9
 
 
-def test_refuses_what_it_cannot_fly_as_asked(adapter):
+def test_flies_the_learners_controller_and_refuses_what_it_cannot_fly_as_asked(adapter):
     rep = ask(adapter, 3, np.zeros(1859), command_limit=QUAD.command_limit + 1)
     assert "command_limit" in rep["error"]
+    assert "command period" in ask(adapter, 6, np.zeros(1859), command_period=0.02)["error"]
+    # The learner's controller section (sent with every request) is the one that flies.
+    controller = json.load(open(CONFIG))["controller"]
+    theta = QUAD.initial_parameters(0)
+    base = np.array(ask(adapter, 7, theta, controller=controller)["states"], dtype=float)
+    softer = np.array(ask(adapter, 8, theta, controller=dict(controller, kv=[0.1, 0.1, 0.25]))
+                      ["states"], dtype=float)
+    again = np.array(ask(adapter, 9, theta, controller=controller)["states"], dtype=float)
+    assert np.array_equal(base, again) and np.abs(base - softer).max() > 0.01
+    assert "controller" in ask(adapter, 10, theta, controller=dict(controller, mass=-1))["error"]
     tilted = START.copy()
     tilted[3:12] = [1, 0, 0, 0, 0, -1, 0, 1, 0]  # 90° roll
     assert "hover" in ask(adapter, 4, np.zeros(1859), start=tilted)["error"]
