@@ -96,7 +96,11 @@ class CrazyflowRollouts:
         self.controls_per_command = int(round(self.quad.dt / self.controller_period))
         settings.validate(self.controller_period)
         self.settings = settings
-        drone = Drone(settings.drone)
+        try:
+            drone = Drone(settings.drone)
+        except ValueError:
+            raise ValueError(f"--drone {settings.drone!r}: crazyflow's models are "
+                             f"{', '.join(str(d.value) for d in Drone)}") from None
         dynamics = Dynamics(settings.dynamics)
         control = Control(settings.control)
         kwargs = dict(drone=drone, dynamics=dynamics, control=control, freq=settings.sim_freq,

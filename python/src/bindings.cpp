@@ -48,10 +48,7 @@ class Simulator {
   /// v_cmd [m/s]: the Mellinger law of spec §2 with the config's controller settings, the very
   /// code f_A runs. A simulator that flies the controller itself (an adapter) calls this.
   Vector controller(const Vector& x, const Vector& v_cmd) const {
-    check_size(x, 18, "x");
-    check_size(v_cmd, 3, "v_cmd");
-    const Eigen::Matrix<double, 18, 1> xs = x;
-    const Eigen::Vector3d us = v_cmd;
+    const auto [xs, us] = controller_arguments(x, v_cmd);
     const auto wr = quad::mellinger<double>(cfg_.nominal.controller, cfg_.nominal.body.gravity, xs, us);
     Vector out(4);
     out << wr.thrust, wr.torque;
@@ -61,10 +58,7 @@ class Simulator {
   /// desired attitude (body → world, yaw 0) that the torque law of `controller` tracks. An
   /// adapter hands it to a simulator's own attitude controller.
   Vector attitude_setpoint(const Vector& x, const Vector& v_cmd) const {
-    check_size(x, 18, "x");
-    check_size(v_cmd, 3, "v_cmd");
-    const Eigen::Matrix<double, 18, 1> xs = x;
-    const Eigen::Vector3d us = v_cmd;
+    const auto [xs, us] = controller_arguments(x, v_cmd);
     const auto sp =
         quad::mellinger_setpoint<double>(cfg_.nominal.controller, cfg_.nominal.body.gravity, xs, us);
     Vector out(10);
@@ -152,6 +146,12 @@ class Simulator {
     if (v.size() != n)
       throw InputError(std::string(what) + " must have " + std::to_string(n) + " entries, got " +
                        std::to_string(v.size()));
+  }
+  static std::pair<Eigen::Matrix<double, 18, 1>, Eigen::Vector3d> controller_arguments(
+      const Vector& x, const Vector& v_cmd) {
+    check_size(x, 18, "x");
+    check_size(v_cmd, 3, "v_cmd");
+    return {x, v_cmd};
   }
   void check_theta(const Vector& theta) const {
     check_size(theta, bench_.policy->num_params(), "theta");

@@ -98,6 +98,32 @@ def test_flies_the_learners_controller_and_refuses_what_it_cannot_fly_as_asked(a
     assert "policy" in ask(adapter, 5, np.zeros(10))["error"]  # θ does not fit the layers
 
 
+@pytest.mark.parametrize("drone,control", [("cf21B_500", "force_torque"), ("cf2x_T350", "attitude")])
+def test_other_models_and_control_modes_fly_through_the_same_adapter(drone, control):
+    p = subprocess.Popen([CF_PYTHON, "-m", "hygipo.crazyflow_system", "--config", CONFIG,
+                          "--drone", drone, "--control", control],
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        theta = QUAD.initial_parameters(1)
+        rep = ask(p, 1, theta, horizon=100)
+        X, U = np.array(rep["states"], dtype=float), np.array(rep["inputs"], dtype=float)
+        assert X.shape == (101, 18) and np.all(np.isfinite(X))
+        np.testing.assert_allclose(U[50], QUAD.policy_output(theta, X[50], [0.5, 0.5, 0.6]),
+                                   rtol=0, atol=1e-12)
+        rest = np.array(ask(p, 2, np.zeros(1859), horizon=100)["states"], dtype=float)
+        assert abs(rest[1, 14]) < 1e-3 and np.abs(rest[:, 15:]).max() < 1e-9
+    finally:
+        p.stdin.close()
+        assert p.wait(timeout=30) == 0
+
+
+def test_unknown_model_or_mode_is_a_clear_start_up_error():
+    r = subprocess.run([CF_PYTHON, "-m", "hygipo.crazyflow_system", "--config", CONFIG,
+                        "--drone", "cf9_nonexistent"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=120, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "cf9_nonexistent" in r.stderr and r.stdout == ""
+
+
 def test_training_through_crazyflow_lowers_the_test_distance(tmp_path):
     out = tmp_path / "run"
     subprocess.run([HYGIPO, "train", "--config", CONFIG, "--out", str(out), "--no-plots",
