@@ -33,6 +33,28 @@ void rollout_start(const UpdateProblem& p, const Trajectory& tr, Vector& start) 
   else
     start = tr.states.col(0);
 }
+/// One block of constraint rows lo' ≤ base + rows·θ̂ ≤ hi' over the N columns
+/// first … first+N−1 of `measured` (states or inputs) and its `components`, with
+/// base = measured + shift (shift: the start-state term M_x0 x̂0). The task's bounds are relaxed
+/// to include base, so θ̂ = 0 is always feasible and a measured violation may not worsen.
+template <class Components>
+void relaxed_row_block(const Matrix& rows, const Matrix& measured, Index first, Index N,
+                       const Components& components, const Vector& shift, const Vector& lower,
+                       const Vector& upper, RowBlock& blk) {
+  const auto stride = static_cast<Index>(components.size());
+  blk.rows = &rows;
+  blk.stride = stride;
+  blk.lo.resize(N * stride);
+  blk.hi.resize(N * stride);
+  for (Index t = 0; t < N; ++t)
+    for (Index c = 0; c < stride; ++c) {
+      const Index row = t * stride + c;
+      const double base = measured(components[c], first + t) + shift[row];
+      blk.lo[row] = std::min(lower[components[c]], base) - base;
+      blk.hi[row] = std::max(upper[components[c]], base) - base;
+    }
+}
+
 }  // namespace
 
 double QuadraticModel::value(const Vector& z, Vector& Hz) const {
@@ -137,37 +159,16 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
     q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
 
-    // State rows: lo' ≤ x_base + M θ̂ ≤ hi' with x_base = x_meas + M_x0 x̂0 and the bounds relaxed
-    // to include x_base, so θ̂ = 0 is always feasible and a measured violation may not worsen.
+    // State rows (x_1 … x_N) and input rows (u_0 … u_{N−1}).
     if (ng > 0) {
-      RowBlock& blk = q.blocks[block++];
-      blk.rows = &L.constraint_theta;
-      blk.stride = ng;
-      blk.lo.resize(N * ng);
-      blk.hi.resize(N * ng);
       ws.constraint_shift.noalias() = L.constraint_x0 * ws.dx0;
-      for (Index t = 1; t <= N; ++t)
-        for (Index c = 0; c < ng; ++c) {
-          const Index row = (t - 1) * ng + c;
-          const double base = tr.states(cs[c], t) + ws.constraint_shift[row];
-          blk.lo[row] = std::min(task.state_lower[cs[c]], base) - base;
-          blk.hi[row] = std::max(task.state_upper[cs[c]], base) - base;
-        }
+      relaxed_row_block(L.constraint_theta, tr.states, 1, N, cs, ws.constraint_shift,
+                        task.state_lower, task.state_upper, q.blocks[block++]);
     }
     if (ni > 0) {
-      RowBlock& blk = q.blocks[block++];
-      blk.rows = &L.input_theta;
-      blk.stride = ni;
-      blk.lo.resize(N * ni);
-      blk.hi.resize(N * ni);
       ws.input_shift.noalias() = L.input_x0 * ws.dx0;
-      for (Index t = 0; t < N; ++t)
-        for (Index c = 0; c < ni; ++c) {
-          const Index row = t * ni + c;
-          const double base = tr.inputs(ci[c], t) + ws.input_shift[row];
-          blk.lo[row] = std::min(task.input_lower[ci[c]], base) - base;
-          blk.hi[row] = std::max(task.input_upper[ci[c]], base) - base;
-        }
+      relaxed_row_block(L.input_theta, tr.inputs, 0, N, ci, ws.input_shift, task.input_lower,
+                        task.input_upper, q.blocks[block++]);
     }
   }
   q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
