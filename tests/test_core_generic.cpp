@@ -105,6 +105,63 @@ TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   EXPECT_EQ(st.termination, TrialTermination::Completed);
 }
 
+/// A real system that moves the positions of chosen rollout calls off by a constant: those
+/// rollouts are finite but cost more than any other (a step the real system punishes).
+class OffsetSystem final : public RealSystem {
+ public:
+  OffsetSystem(std::shared_ptr<const NominalModel> m, int from, int count)
+      : inner_(std::move(m)), from_(from), count_(count) {}
+  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
+                     int N) const override {
+    Trajectory t = inner_.rollout(p, th, x0, ref, N);
+    const int call = calls_++;
+    if (call >= from_ && call < from_ + count_) t.states.topRows(2).array() += 5.0;
+    return t;
+  }
+  bool concurrent_rollouts() const override { return false; }
+
+ private:
+  ModelRealSystem inner_;
+  int from_, count_;
+  mutable std::atomic<int> calls_{0};
+};
+
+TEST(GenericCore, RealizedIncreaseOnTheSameReferencesUndoesTheStep) {
+  for (const bool fixed_references : {true, false}) {
+    Scenario s;
+    s.trial.updates = 3;
+    s.trial.test_references = 4;
+    if (fixed_references) {
+      s.trial.training_references = {(Vector(4) << 0.5, -0.5, 0, 0).finished(),
+                                     (Vector(4) << -0.5, 0.5, 0, 0).finished()};
+      s.trial.rollouts_per_reference = 2;
+    }
+    s.learner.trust_region.realized_increase_tolerance = 0.5;
+    // Calls: evaluation 0 (0–3), batch 1 (4–7), test 1 (8–11), batch 2 (12–15): batch 2, the
+    // first one flown with the stepped θ, is moved off by 5 in both positions.
+    auto real = std::make_shared<OffsetSystem>(s.real_model, 12, 4);
+    TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
+    TrialState st = initial_state(s, 1);
+    const Vector theta0 = st.theta;
+    std::vector<Vector> thetas;
+    runner.run(st, [&](const TrialState& t, const std::vector<Trajectory>&) { thetas.push_back(t.theta); });
+    ASSERT_EQ(st.history.size(), 4u);
+    ASSERT_EQ(st.history[1].update_summary.outcome, UpdateOutcome::Accepted);
+    ASSERT_GT(st.history[2].learning_cost, 2 * st.history[1].learning_cost);
+    if (fixed_references) {
+      // The same references cost more after the step: undone, θ back to θ after update 0, δ shrunk.
+      EXPECT_EQ(st.history[2].update_summary.outcome, UpdateOutcome::RealizedIncrease);
+      EXPECT_TRUE(thetas[2] == theta0);
+      EXPECT_NEAR(st.history[2].update_summary.radius_next,
+                  s.learner.trust_region.shrink_factor * st.history[1].update_summary.radius_next, 1e-15);
+      EXPECT_EQ(st.history[3].update_summary.outcome, UpdateOutcome::Accepted);
+    } else {
+      // Sampled references: costs of different references are not compared.
+      EXPECT_NE(st.history[2].update_summary.outcome, UpdateOutcome::RealizedIncrease);
+    }
+  }
+}
+
 TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
   Scenario s;
   s.trial.updates = 10;

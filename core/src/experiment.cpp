@@ -185,12 +185,17 @@ void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
     // Samples are rollouts the real system delivered (diverged ones included: they were flown).
     m.samples = s.history.back().samples + trial_.batch_size - m.batch_failed;
     UpdateSummary& u = m.update_summary;
-    if (m.batch_diverged > 0 && s.previous_theta.size() > 0) {
-      // The last step produced diverging rollouts: undo it and tighten the trust region.
+    const bool stepped = s.previous_theta.size() > 0;
+    // The realized check compares costs of the same references only (fixed training references).
+    const bool realized_increase = stepped && !usable.empty() && !trial_.training_references.empty() &&
+                                   trust_region.realized_increase(s.history.back().learning_cost, m.learning_cost);
+    if (stepped && (m.batch_diverged > 0 || realized_increase)) {
+      // The last step produced diverging rollouts, or the real system measured it as worse:
+      // undo it and tighten the trust region.
       s.theta = s.previous_theta;
       s.previous_theta.resize(0);
       trust_region.undo_step();
-      u.outcome = UpdateOutcome::StepUndone;
+      u.outcome = m.batch_diverged > 0 ? UpdateOutcome::StepUndone : UpdateOutcome::RealizedIncrease;
     } else if (usable.empty() && m.batch_diverged == 0) {
       u.outcome = UpdateOutcome::NoUsableBatch;
     } else if (usable.empty()) {

@@ -46,6 +46,9 @@ const SettingTable<TrustRegionSettings>& trust_region_fields() {
        +[](S& s) -> bool& { return s.model_check; }},
       {"constraint_tolerance", "", "hybrid state-bound violation (units of the bound) that fails the check",
        +[](S& s) -> double& { return s.constraint_tolerance; }, Range{0.0, kInf, false, false, true}},
+      {"realized_increase_tolerance", "",
+       "with fixed training references: undo a step when the next batch costs more than this fraction above the last (inf: off)",
+       +[](S& s) -> double& { return s.realized_increase_tolerance; }, Range{0.0, kInf, false, false, true}},
   };
   return t;
 }

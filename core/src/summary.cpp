@@ -18,11 +18,12 @@ constexpr NameTable<AttemptOutcome, 5> kAttemptNames{{
     {AttemptOutcome::RatioBelowAccept, "ratio_below_accept"},
     {AttemptOutcome::HybridViolatesConstraints, "hybrid_violates_constraints"},
 }};
-constexpr NameTable<UpdateOutcome, 6> kUpdateNames{{
+constexpr NameTable<UpdateOutcome, 7> kUpdateNames{{
     {UpdateOutcome::None, "none"},
     {UpdateOutcome::Accepted, "accepted"},
     {UpdateOutcome::Rejected, "rejected"},
     {UpdateOutcome::StepUndone, "step_undone"},
+    {UpdateOutcome::RealizedIncrease, "realized_increase"},
     {UpdateOutcome::AllDiverged, "all_diverged"},
     {UpdateOutcome::NoUsableBatch, "no_usable_batch"},
 }};
@@ -45,7 +46,33 @@ std::optional<E> value_of(const NameTable<E, N>& table, std::string_view name) {
   return std::nullopt;
 }
 
+template <class E, std::size_t N>
+std::string joined(const NameTable<E, N>& table) {
+  std::string s;
+  for (const auto& entry : table) s += (s.empty() ? "" : ", ") + std::string(entry.second);
+  return s;
+}
+
 }  // namespace
+
+const std::string& attempt_outcome_names() {
+  static const std::string s = joined(kAttemptNames);
+  return s;
+}
+const std::string& update_outcome_names() {
+  static const std::string s = joined(kUpdateNames);
+  return s;
+}
+const std::string& qp_status_names() {
+  static const std::string s = [] {
+    std::string out;
+    for (QpStatus v : {QpStatus::Solved, QpStatus::MaxIterations, QpStatus::Infeasible,
+                       QpStatus::NotFinite, QpStatus::Failed})
+      out += (out.empty() ? "" : ", ") + to_string(v);
+    return out;
+  }();
+  return s;
+}
 
 std::string_view to_string(AttemptOutcome v) { return name_of(kAttemptNames, v); }
 std::string_view to_string(UpdateOutcome v) { return name_of(kUpdateNames, v); }
@@ -77,6 +104,7 @@ int UpdateSummary::total_qp_iterations() const {
 bool UpdateSummary::counts_as_failure() const {
   switch (outcome) {
     case UpdateOutcome::StepUndone:
+    case UpdateOutcome::RealizedIncrease:
     case UpdateOutcome::AllDiverged:
     case UpdateOutcome::NoUsableBatch:
       return true;

@@ -8,6 +8,10 @@
 namespace hygipo::io {
 
 namespace {
+const std::string& qp_status_of_final_attempt_doc() {
+  static const std::string s = "QP status of the final attempt (" + qp_status_names() + ")";
+  return s;
+}
 using nlohmann::json;
 using M = IterationMetrics;
 using A = Attempt;
@@ -208,7 +212,7 @@ const std::vector<Field<M>>& metric_fields() {
          return count(std::max<long long>(0, static_cast<long long>(m.update_summary.attempts.size()) - 1));
        },
        nullptr, true},
-      {"qp_status", "", "QP status of the final attempt (solved, max_iterations, infeasible, not_finite, failed)",
+      {"qp_status", "", qp_status_of_final_attempt_doc(),
        [](const M& m) -> FieldValue { return to_string(fin(m).qp_status); }, nullptr, true},
       {"qp_iterations", "", "QP iterations summed over the attempts",
        [](const M& m) { return count(m.update_summary.total_qp_iterations()); }, nullptr, true},
@@ -252,7 +256,7 @@ const std::vector<Field<M>>& metric_fields() {
       {"test_seconds", "s", "wall time of the test rollouts",
        [](const M& m) { return real(m.test_seconds); },
        [](M& m, const FieldValue& v) { m.test_seconds = as_real(v); }, false, true},
-      {"outcome", "", "none, accepted, rejected, step_undone, all_diverged, no_usable_batch",
+      {"outcome", "", update_outcome_names(),
        [](const M& m) -> FieldValue { return std::string(to_string(m.update_summary.outcome)); },
        [](M& m, const FieldValue& v) { m.update_summary.outcome = enum_from(v, &update_outcome_from); }, true},
       {"attempt_outcomes", "", "outcome of each attempt in order, joined by >",
@@ -268,7 +272,7 @@ const std::vector<Field<A>>& attempt_fields() {
   static const std::vector<Field<A>> fields = {
       {"radius", "", "δ of this attempt", [](const A& a) { return real(a.radius); },
        [](A& a, const FieldValue& v) { a.radius = as_real(v); }},
-      {"qp_status", "", "solved, max_iterations, infeasible, not_finite, failed",
+      {"qp_status", "", qp_status_names(),
        [](const A& a) -> FieldValue { return to_string(a.qp_status); },
        [](A& a, const FieldValue& v) { a.qp_status = enum_from(v, &qp_status_from); }},
       {"qp_iterations", "", "QP iterations", [](const A& a) { return count(a.qp_iterations); },
@@ -283,7 +287,7 @@ const std::vector<Field<A>>& attempt_fields() {
        [](A& a, const FieldValue& v) { a.hybrid_cost = as_real(v); }},
       {"ratio", "", "ρ = (J_hyb(0) − J_hyb(θ̂)) / (q(0) − q(θ̂))", [](const A& a) { return real(a.ratio); },
        [](A& a, const FieldValue& v) { a.ratio = as_real(v); }},
-      {"outcome", "", "accepted, qp_unsolved, no_predicted_decrease, ratio_below_accept, hybrid_violates_constraints",
+      {"outcome", "", attempt_outcome_names(),
        [](const A& a) -> FieldValue { return std::string(to_string(a.outcome)); },
        [](A& a, const FieldValue& v) { a.outcome = enum_from(v, &attempt_outcome_from); }},
   };

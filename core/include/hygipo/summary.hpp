@@ -4,6 +4,7 @@
 #pragma once
 
 #include <optional>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -26,6 +27,8 @@ enum class UpdateOutcome {
   Accepted,       ///< a step was applied to θ
   Rejected,       ///< every attempt failed: θ unchanged, δ shrunk
   StepUndone,     ///< the batch after the last step had diverged rollouts: step undone, δ shrunk
+  RealizedIncrease,  ///< the batch after the last step cost more than the one before it on the
+                     ///< same references (trust_region.realized_increase_tolerance): undone, δ shrunk
   AllDiverged,    ///< every batch rollout diverged and there was no step to undo: δ shrunk
   NoUsableBatch   ///< the real system delivered no rollout: nothing to learn from
 };
@@ -37,6 +40,10 @@ enum class TrialTermination {
   ConsecutiveFailures   ///< stopped after max_consecutive_failures failed updates in a row
 };
 
+/// Every name of the enum, in order, joined by ", " (for documentation tables).
+const std::string& attempt_outcome_names();
+const std::string& update_outcome_names();
+const std::string& qp_status_names();
 std::string_view to_string(AttemptOutcome v);
 std::string_view to_string(UpdateOutcome v);
 std::string_view to_string(TrialTermination v);

@@ -4,6 +4,9 @@
 // that the real system punished. Every change is one of the typed calls below.
 #pragma once
 
+#include <cmath>
+#include <limits>
+
 #include "hygipo/summary.hpp"
 
 namespace hygipo {
@@ -21,6 +24,10 @@ struct TrustRegionSettings {
   /// Hybrid-predicted state-bound violation (in units of the bound's magnitude) that counts as
   /// a failed check.
   double constraint_tolerance = 0.1;
+  /// Realized check, for trials whose batches fly the same references every update: an
+  /// accepted step is undone (θ restored, δ shrunk) when the next batch's measured cost exceeds
+  /// the previous batch's by more than this fraction of it. ∞: off (the check is not made).
+  double realized_increase_tolerance = std::numeric_limits<double>::infinity();
   /// Throws InputError naming the violated rule (key paths relative to this struct).
   void validate() const;
 };
@@ -37,6 +44,12 @@ class TrustRegion {
   /// Continues from a checkpointed δ (must lie in [min_radius, max_radius]).
   void restore(double radius);
 
+  /// The realized check: true when a batch measured at the stepped θ cost `after` against
+  /// `before` at the previous θ (same references), an increase beyond the tolerance. The
+  /// caller then undoes the step (undo_step).
+  bool realized_increase(double before, double after) const {
+    return after > before + settings_.realized_increase_tolerance * std::abs(before);
+  }
   /// Starts an update's search: the first attempt uses δ.
   void begin_update();
   /// The radius of the current attempt.
