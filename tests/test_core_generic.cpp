@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <cstring>
+#include <functional>
 
 #include "double_integrator.hpp"
 #include "hygipo/blas.hpp"
@@ -63,26 +64,33 @@ TEST(GenericCore, DoubleIntegratorLearnsUnderMismatch) {
   EXPECT_LT(st.history.back().test_cost, 0.5 * st.history.front().test_cost);
 }
 
-/// A real system that diverges (returns NaN states) on chosen rollout calls.
-class FlakySystem final : public RealSystem {
+/// A real system that changes the trajectories of chosen rollout calls [from, from + count).
+class PerturbedSystem final : public RealSystem {
  public:
-  FlakySystem(std::shared_ptr<const NominalModel> m, int fail_from, int fail_count)
-      : inner_(std::move(m)), fail_from_(fail_from), fail_count_(fail_count) {}
+  using Perturbation = std::function<void(Trajectory&)>;
+  PerturbedSystem(std::shared_ptr<const NominalModel> m, int from, int count, Perturbation perturb)
+      : inner_(std::move(m)), from_(from), count_(count), perturb_(std::move(perturb)) {}
   Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
                      int N) const override {
     Trajectory t = inner_.rollout(p, th, x0, ref, N);
     const int call = calls_++;
-    if (call >= fail_from_ && call < fail_from_ + fail_count_)
-      t.states.rightCols(N / 2).setConstant(std::numeric_limits<double>::quiet_NaN());
+    if (call >= from_ && call < from_ + count_) perturb_(t);
     return t;
   }
   bool concurrent_rollouts() const override { return false; }
 
  private:
   ModelRealSystem inner_;
-  int fail_from_, fail_count_;
+  int from_, count_;
+  Perturbation perturb_;
   mutable std::atomic<int> calls_{0};
 };
+
+/// Diverged: the second half of the states is NaN.
+void diverge(Trajectory& t) {
+  const Index half = (t.states.cols() - 1) / 2;
+  t.states.rightCols(half).setConstant(std::numeric_limits<double>::quiet_NaN());
+}
 
 TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   Scenario s;
@@ -90,7 +98,7 @@ TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   s.trial.test_references = 4;
   // Evaluation 0 uses calls 0–3, batch 1 calls 4–7, test 8–11, batch 2 calls 12–15: make two
   // rollouts of batch 2 and the whole batch 3 (calls 20–23) diverge.
-  auto real = std::make_shared<FlakySystem>(s.real_model, 13, 2);
+  auto real = std::make_shared<PerturbedSystem>(s.real_model, 13, 2, diverge);
   TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
   TrialState st = initial_state(s, 1);
   ASSERT_NO_THROW(runner.run(st, ignore_checkpoint));
@@ -105,27 +113,6 @@ TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   EXPECT_EQ(st.termination, TrialTermination::Completed);
 }
 
-/// A real system that moves the positions of chosen rollout calls off by a constant: those
-/// rollouts are finite but cost more than any other (a step the real system punishes).
-class OffsetSystem final : public RealSystem {
- public:
-  OffsetSystem(std::shared_ptr<const NominalModel> m, int from, int count)
-      : inner_(std::move(m)), from_(from), count_(count) {}
-  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
-                     int N) const override {
-    Trajectory t = inner_.rollout(p, th, x0, ref, N);
-    const int call = calls_++;
-    if (call >= from_ && call < from_ + count_) t.states.topRows(2).array() += 5.0;
-    return t;
-  }
-  bool concurrent_rollouts() const override { return false; }
-
- private:
-  ModelRealSystem inner_;
-  int from_, count_;
-  mutable std::atomic<int> calls_{0};
-};
-
 TEST(GenericCore, RealizedIncreaseOnTheSameReferencesUndoesTheStep) {
   for (const bool fixed_references : {true, false}) {
     Scenario s;
@@ -139,7 +126,9 @@ TEST(GenericCore, RealizedIncreaseOnTheSameReferencesUndoesTheStep) {
     s.learner.trust_region.realized_increase_tolerance = 0.5;
     // Calls: evaluation 0 (0–3), batch 1 (4–7), test 1 (8–11), batch 2 (12–15): batch 2, the
     // first one flown with the stepped θ, is moved off by 5 in both positions.
-    auto real = std::make_shared<OffsetSystem>(s.real_model, 12, 4);
+    // Finite but costlier than any other rollout: a step the real system punishes.
+    auto real = std::make_shared<PerturbedSystem>(
+        s.real_model, 12, 4, [](Trajectory& t) { t.states.topRows(2).array() += 5.0; });
     TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
     TrialState st = initial_state(s, 1);
     const Vector theta0 = st.theta;
