@@ -64,14 +64,28 @@ int run(const std::string& args) {
   return WEXITSTATUS(rc);
 }
 
+/// A fresh directory `<tmp>/hygipo_<name>_<pid>` for one test's runs, removed again at the end.
+struct ScratchDir {
+  fs::path base;
+  explicit ScratchDir(const std::string& name)
+      : base(fs::temp_directory_path() / ("hygipo_" + name + "_" + std::to_string(::getpid()))) {
+    fs::remove_all(base);
+    fs::create_directories(base);
+  }
+  ~ScratchDir() { fs::remove_all(base); }
+  /// Writes `json` to base/cfg.json and returns "--config <that file>".
+  std::string config(const std::string& json) const {
+    std::ofstream(base / "cfg.json") << json;
+    return "--config " + (base / "cfg.json").string();
+  }
+};
+
 TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
-  const fs::path base = fs::temp_directory_path() / ("hygipo_resume_" + std::to_string(::getpid()));
-  fs::remove_all(base);
-  fs::create_directories(base);
+  const ScratchDir scratch("resume");
+  const fs::path& base = scratch.base;
   // A small run that still exercises every piece of learner state (θ, previous θ, radius, RNG).
-  const fs::path cfg = base / "cfg.json";
-  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4}})";
-  const std::string common = "--config " + cfg.string() + " --threads 2 --no-plots --quiet --seed 5";
+  const std::string common = scratch.config(R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4}})") +
+                             " --threads 2 --no-plots --quiet --seed 5";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
   ASSERT_FALSE(fs::exists(base / "cut" / "summary.json"));
@@ -86,18 +100,16 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   }
   const std::string s = slurp(base / "cut" / "summary.json");
   EXPECT_NE(s.find("final_terminal_distance"), std::string::npos);
-  fs::remove_all(base);
 }
 
 // A kill between a trial's last checkpoint rename and its metrics.csv write leaves metrics.csv
 // a row short (issue 10 #15): --resume rebuilds it from the checkpoint's history.
 TEST(QuadLearning, ResumeRebuildsMetricsCsvFromTheCheckpoint) {
-  const fs::path base = fs::temp_directory_path() / ("hygipo_metrics_" + std::to_string(::getpid()));
-  fs::remove_all(base);
-  fs::create_directories(base);
-  const fs::path cfg = base / "cfg.json";
-  std::ofstream(cfg) << R"({"experiment": {"trials": 2, "updates": 2, "test_waypoints": 2, "batch_size": 4}})";
-  const std::string common = "--config " + cfg.string() + " --threads 1 --no-plots --quiet --seed 3";
+  const ScratchDir scratch("metrics");
+  const fs::path& base = scratch.base;
+  const std::string common =
+      scratch.config(R"({"experiment": {"trials": 2, "updates": 2, "test_waypoints": 2, "batch_size": 4}})") +
+      " --threads 1 --no-plots --quiet --seed 3";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   // Stops after trial 0's last update, which is recorded as finished in its checkpoint.
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
@@ -117,34 +129,29 @@ TEST(QuadLearning, ResumeRebuildsMetricsCsvFromTheCheckpoint) {
   fs::remove(base / "cut" / "trial_1" / "metrics.csv");
   ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
   EXPECT_EQ(slurp(base / "cut" / "trial_1" / "metrics.csv"), last);
-  fs::remove_all(base);
 }
 
 // The update's reductions have a fixed order (dsyrk over fixed column panels, single-threaded
 // OpenBLAS; per-rollout work in per-rollout storage): --threads 1 and --threads 2 give the
 // same files bitwise (issue 10 #17; they used to differ in the last bits from the first update).
 TEST(QuadLearning, ThreadCountDoesNotChangeResults) {
-  const fs::path base = fs::temp_directory_path() / ("hygipo_threads_" + std::to_string(::getpid()));
-  fs::remove_all(base);
-  fs::create_directories(base);
-  const fs::path cfg = base / "cfg.json";
-  std::ofstream(cfg) << R"({"experiment": {"trials": 1, "updates": 2, "test_waypoints": 4}})";
-  const std::string common = "--config " + cfg.string() + " --no-plots --quiet --seed 1";
+  const ScratchDir scratch("threads");
+  const fs::path& base = scratch.base;
+  const std::string common =
+      scratch.config(R"({"experiment": {"trials": 1, "updates": 2, "test_waypoints": 4}})") + " --no-plots --quiet --seed 1";
   ASSERT_EQ(run("train " + common + " --threads 1 --out " + (base / "t1").string()), 0);
   ASSERT_EQ(run("train " + common + " --threads 2 --out " + (base / "t2").string()), 0);
   EXPECT_EQ(slurp(base / "t1/trial_0/final_policy.json"), slurp(base / "t2/trial_0/final_policy.json"));
   EXPECT_EQ(metrics_without_timings(base / "t1/trial_0/metrics.csv"),
             metrics_without_timings(base / "t2/trial_0/metrics.csv"));
   EXPECT_EQ(slurp(base / "t1/trial_0/test_trajectories.csv"), slurp(base / "t2/trial_0/test_trajectories.csv"));
-  fs::remove_all(base);
 }
 
 // The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
 // from the trial seed, the update and the rollout index: an interrupted run resumes bitwise.
 TEST(QuadLearning, HardwareProtocolResumesBitwise) {
-  const fs::path base = fs::temp_directory_path() / ("hygipo_hw_resume_" + std::to_string(::getpid()));
-  fs::remove_all(base);
-  fs::create_directories(base);
+  const ScratchDir scratch("hw_resume");
+  const fs::path& base = scratch.base;
   const std::string common =
       "--config " + std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_hardware.json --threads 2 "
       "--no-plots --quiet --trials 1 --updates 3 --set experiment.test_waypoints=2 "
@@ -158,7 +165,6 @@ TEST(QuadLearning, HardwareProtocolResumesBitwise) {
             metrics_without_timings(base / "cut/trial_0/metrics.csv"));
   EXPECT_EQ(slurp(base / "full/trial_0/test_trajectories.csv"),
             slurp(base / "cut/trial_0/test_trajectories.csv"));
-  fs::remove_all(base);
 }
 
 }  // namespace
