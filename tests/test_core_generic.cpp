@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cmath>
 #include <cstring>
 #include <functional>
 
@@ -68,12 +69,16 @@ TEST(GenericCore, DoubleIntegratorLearnsUnderMismatch) {
 class PerturbedSystem final : public RealSystem {
  public:
   using Perturbation = std::function<void(Trajectory&)>;
-  PerturbedSystem(std::shared_ptr<const NominalModel> m, int from, int count, Perturbation perturb)
-      : inner_(std::move(m)), from_(from), count_(count), perturb_(std::move(perturb)) {}
+  /// `refs_of_call`, when given, collects the reference of every call in order.
+  PerturbedSystem(std::shared_ptr<const NominalModel> m, int from, int count, Perturbation perturb,
+                  std::vector<Vector>* refs_of_call = nullptr)
+      : inner_(std::move(m)), from_(from), count_(count), perturb_(std::move(perturb)),
+        refs_of_call_(refs_of_call) {}
   Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
                      int N) const override {
     Trajectory t = inner_.rollout(p, th, x0, ref, N);
     const int call = calls_++;
+    if (refs_of_call_) refs_of_call_->push_back(ref);
     if (call >= from_ && call < from_ + count_) perturb_(t);
     return t;
   }
@@ -83,6 +88,7 @@ class PerturbedSystem final : public RealSystem {
   ModelRealSystem inner_;
   int from_, count_;
   Perturbation perturb_;
+  std::vector<Vector>* refs_of_call_;
   mutable std::atomic<int> calls_{0};
 };
 
@@ -113,42 +119,118 @@ TEST(GenericCore, DivergingRolloutsAreRejectedAndLogged) {
   EXPECT_EQ(st.termination, TrialTermination::Completed);
 }
 
-TEST(GenericCore, RealizedIncreaseOnTheSameReferencesUndoesTheStep) {
+TEST(GenericCore, RealizedCheckUndoesAPunishedStepAndRelearnsFromTheOldBatch) {
   for (const bool fixed_references : {true, false}) {
+    SCOPED_TRACE(fixed_references ? "fixed references" : "sampled references");
     Scenario s;
-    s.trial.updates = 3;
+    s.trial.updates = 4;
     s.trial.test_references = 4;
+    const Vector ref_a = (Vector(4) << 0.5, -0.5, 0, 0).finished();
+    const Vector ref_b = (Vector(4) << -0.5, 0.5, 0, 0).finished();
     if (fixed_references) {
-      s.trial.training_references = {(Vector(4) << 0.5, -0.5, 0, 0).finished(),
-                                     (Vector(4) << -0.5, 0.5, 0, 0).finished()};
+      s.trial.training_references = {ref_a, ref_b};
       s.trial.rollouts_per_reference = 2;
     }
     s.learner.trust_region.realized_increase_tolerance = 0.5;
-    // Calls: evaluation 0 (0–3), batch 1 (4–7), test 1 (8–11), batch 2 (12–15): batch 2, the
-    // first one flown with the stepped θ, is moved off by 5 in both positions.
-    // Finite but costlier than any other rollout: a step the real system punishes.
+    const int checked = fixed_references ? 2 : 1;  // positions 0, 2 (one per reference) or 0
+    s.learner.trust_region.realized_check_rollouts = checked;
+    // Calls: evaluation 0 (0–3), batch 1 (4–7), test 1 (8–11), then update 2's check rollouts
+    // (12, …), the first ones flown with the stepped θ: moved off by 5 — finite but costlier
+    // than any other rollout, a step the real system punishes.
+    std::vector<Vector> refs_of_call;
     auto real = std::make_shared<PerturbedSystem>(
-        s.real_model, 12, 4, [](Trajectory& t) { t.states.topRows(2).array() += 5.0; });
+        s.real_model, 12, checked, [](Trajectory& t) { t.states.topRows(2).array() += 5.0; },
+        &refs_of_call);
     TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
     TrialState st = initial_state(s, 1);
-    const Vector theta0 = st.theta;
-    std::vector<Vector> thetas;
+    std::vector<Vector> thetas;  // after evaluation 0, update 1, …
     runner.run(st, [&](const TrialState& t, const std::vector<Trajectory>&) { thetas.push_back(t.theta); });
-    ASSERT_EQ(st.history.size(), 4u);
-    ASSERT_EQ(st.history[1].update_summary.outcome, UpdateOutcome::Accepted);
-    ASSERT_GT(st.history[2].learning_cost, 2 * st.history[1].learning_cost);
-    if (fixed_references) {
-      // The same references cost more after the step: undone, θ back to θ after update 0, δ shrunk.
-      EXPECT_EQ(st.history[2].update_summary.outcome, UpdateOutcome::RealizedIncrease);
-      EXPECT_TRUE(thetas[2] == theta0);
-      EXPECT_NEAR(st.history[2].update_summary.radius_next,
-                  s.learner.trust_region.shrink_factor * st.history[1].update_summary.radius_next, 1e-15);
-      EXPECT_EQ(st.history[3].update_summary.outcome, UpdateOutcome::Accepted);
-    } else {
-      // Sampled references: costs of different references are not compared.
-      EXPECT_NE(st.history[2].update_summary.outcome, UpdateOutcome::RealizedIncrease);
-    }
+    ASSERT_EQ(st.history.size(), 5u);
+    const IterationMetrics &m1 = st.history[1], &m2 = st.history[2], &m4 = st.history[4];
+    ASSERT_EQ(m1.update_summary.outcome, UpdateOutcome::Accepted);
+    EXPECT_EQ(m1.realized_check, RealizedCheck::NotMade);
+    EXPECT_EQ(m1.samples, 4);
+    // The check re-flew the previous batch's references at the evenly spaced positions.
+    ASSERT_GE(refs_of_call.size(), 12u + checked);
+    for (int j = 0; j < checked; ++j) EXPECT_EQ(refs_of_call[12 + j], refs_of_call[4 + j * 4 / checked]);
+    if (fixed_references) EXPECT_EQ(refs_of_call[13], ref_b);
+    // Punished: undone, δ shrunk, and the update recomputed from batch 1 without new flights.
+    EXPECT_EQ(m2.realized_check, RealizedCheck::Increased);
+    EXPECT_EQ(m2.check_rollouts, checked);
+    EXPECT_EQ(m2.samples, 4 + checked);
+    EXPECT_GT(m2.check_cost, 1.5 * m2.check_baseline_cost);
+    EXPECT_EQ(m2.learning_cost, m1.learning_cost);  // the same batch, learned from again
+    ASSERT_FALSE(m2.update_summary.attempts.empty());
+    EXPECT_NEAR(m2.update_summary.attempts.front().radius,
+                s.learner.trust_region.shrink_factor *
+                    std::min(m1.update_summary.radius_next, m1.update_summary.step_norm_inf),
+                1e-15);
+    EXPECT_EQ(refs_of_call.size() - 12u - checked, 4u * 3 + (m2.update_summary.accepted() ? 4u + checked : 4u))
+        << "after the undo: test 2, then update 3's check (if update 2 stepped) or batch, test 3, …";
+    // The last update takes no unchecked step: θ stays what the real system confirmed.
+    EXPECT_EQ(m4.update_summary.outcome, UpdateOutcome::FinalCheck);
+    EXPECT_TRUE(m4.update_summary.attempts.empty());
+    if (m4.realized_check == RealizedCheck::Passed) EXPECT_TRUE(thetas[4] == thetas[3]);
+    if (m4.realized_check == RealizedCheck::Increased) EXPECT_FALSE(thetas[4] == thetas[3]);
+    EXPECT_TRUE(st.previous_theta.size() == 0);
+    EXPECT_EQ(st.termination, TrialTermination::Completed);
   }
+}
+
+TEST(GenericCore, RealizedCheckWithSampledReferencesNeedsNewOnes) {
+  Scenario s;
+  s.learner.trust_region.realized_increase_tolerance = 0.1;
+  s.learner.trust_region.realized_check_rollouts = s.trial.batch_size;
+  auto real = std::make_shared<ModelRealSystem>(s.real_model);
+  EXPECT_THROW(TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial), InputError);
+  s.learner.trust_region.realized_check_rollouts = s.trial.batch_size - 1;
+  EXPECT_NO_THROW(TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial));
+}
+
+/// A real system that punishes some parameter vectors: rollouts of θ whose entry sum falls in
+/// every third band of width 1e-4 are moved off by 3 (finite, costlier). Deterministic in θ, so
+/// that a resumed run meets the same punishments as an uninterrupted one.
+class PunishingSystem final : public RealSystem {
+ public:
+  explicit PunishingSystem(std::shared_ptr<const NominalModel> m) : inner_(std::move(m)) {}
+  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
+                     int N) const override {
+    Trajectory t = inner_.rollout(p, th, x0, ref, N);
+    if (std::fmod(std::abs(th.sum()) * 1e4, 3.0) < 1.0) t.states.topRows(2).array() += 3.0;
+    return t;
+  }
+
+ private:
+  ModelRealSystem inner_;
+};
+
+TEST(GenericCore, RealizedCheckRunResumesBitwise) {
+  Scenario s;
+  s.trial.updates = 10;
+  s.trial.test_references = 4;
+  s.learner.trust_region.realized_increase_tolerance = 0.2;
+  s.learner.trust_region.realized_check_rollouts = 2;
+  auto real = std::make_shared<PunishingSystem>(s.real_model);
+  TrialState straight = initial_state(s, 5);
+  TrialState at_five;
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial)
+      .run(straight, [&](const TrialState& t, const std::vector<Trajectory>&) {
+        if (t.completed_updates == 5) at_five = t;
+      });
+  ASSERT_EQ(at_five.completed_updates, 5);
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(at_five, ignore_checkpoint);
+  EXPECT_TRUE(at_five.theta == straight.theta);
+  ASSERT_EQ(at_five.history.size(), straight.history.size());
+  int increased = 0, passed = 0;
+  for (std::size_t i = 0; i < straight.history.size(); ++i) {
+    EXPECT_EQ(at_five.history[i].terminal_mean, straight.history[i].terminal_mean) << i;
+    EXPECT_EQ(at_five.history[i].samples, straight.history[i].samples) << i;
+    EXPECT_EQ(at_five.history[i].realized_check, straight.history[i].realized_check) << i;
+    increased += straight.history[i].realized_check == RealizedCheck::Increased;
+    passed += straight.history[i].realized_check == RealizedCheck::Passed;
+  }
+  EXPECT_GT(passed, 0);  // both paths of the check ran
+  EXPECT_GT(increased, 0);
 }
 
 TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
@@ -323,6 +405,11 @@ TEST(TrustRegion, TypedCallsFollowTheRule) {
   // A punished step halves δ.
   tr.undo_step();
   EXPECT_EQ(tr.radius(), 0.025);
+  // … or, when the punished step was shorter than δ, halves the step's length.
+  tr.undo_step(0.016);
+  EXPECT_EQ(tr.radius(), 0.008);
+  tr.undo_step(0.04);
+  EXPECT_EQ(tr.radius(), 0.004);  // min(δ, |θ̂|) · shrink, clamped at min_radius
   EXPECT_THROW(tr.restore(1.0), InputError);
 }
 

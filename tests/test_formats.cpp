@@ -40,6 +40,17 @@ TrialState distinct_state() {
   s.theta = (Vector(3) << 0.25, -1.5, 3.125).finished();
   s.previous_theta = (Vector(3) << 7, 8, 9).finished();
   s.training_rng = Rng(99, 1);
+  s.baseline.references = {(Vector(2) << 0.1, 0.2).finished(), (Vector(2) << 0.3, 0.4).finished(),
+                           (Vector(2) << 0.5, 0.6).finished()};
+  for (int p : {0, 2}) {  // position 1 not usable
+    Trajectory t;
+    t.states = Matrix::Constant(4, 3, 0.125 * (p + 1));
+    t.states(1, 2) = -3.0e-17;
+    t.inputs = Matrix::Constant(2, 2, -0.75 * (p + 1));
+    t.reference = s.baseline.references[p];
+    s.baseline.positions.push_back(p);
+    s.baseline.rollouts.push_back(t);
+  }
   s.test_references = {(Vector(2) << 0.5, 0.75).finished(), (Vector(2) << 1.5, 2.5).finished()};
   s.consecutive_failures = 4;
   s.trust_radius = 0.0371;
@@ -56,6 +67,7 @@ TrialState distinct_state() {
     m.update = u;
     m.update_summary.outcome = u == 0 ? UpdateOutcome::None : UpdateOutcome::StepUndone;
     m.delivery_failure = u == 0 ? "" : "timed out, twice";
+    m.realized_check = u == 0 ? RealizedCheck::NotMade : RealizedCheck::Increased;
     for (int k = 0; k < u + 1; ++k) {
       Attempt a;
       for (const auto& f : io::attempt_fields()) {
@@ -81,6 +93,14 @@ TEST(Formats, CheckpointRoundTripsEveryStoredField) {
   EXPECT_EQ(r.termination, s.termination);
   EXPECT_EQ(r.theta, s.theta);
   EXPECT_EQ(r.training_rng.state(), s.training_rng.state());
+  ASSERT_EQ(r.baseline.rollouts.size(), 2u);
+  EXPECT_EQ(r.baseline.positions, s.baseline.positions);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(r.baseline.rollouts[i].states, s.baseline.rollouts[i].states);  // bitwise
+    EXPECT_EQ(r.baseline.rollouts[i].inputs, s.baseline.rollouts[i].inputs);
+    EXPECT_EQ(r.baseline.rollouts[i].reference, s.baseline.references[s.baseline.positions[i]]);
+  }
+  EXPECT_EQ(r.history[1].realized_check, RealizedCheck::Increased);
   ASSERT_EQ(r.history[1].update_summary.attempts.size(), 2u);
   EXPECT_EQ(r.history[1].update_summary.attempts[1].outcome, AttemptOutcome::HybridViolatesConstraints);
   // Distinct values: two swapped fields would change the JSON above; check a few by name.
@@ -115,6 +135,7 @@ TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
       {"test_references", json::array()},
       {"termination", "done"},
       {"history", json::array()},
+      {"baseline", json::array()},
   };
   for (const auto& c : cases) {
     json j = good;
@@ -132,6 +153,12 @@ TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
   j = good;
   j["history"][1]["attempts"][0]["ratio"] = "x";
   EXPECT_NE(load_error(j).find("history[1].attempts[0].ratio"), std::string::npos) << load_error(j);
+  j = good;
+  j["baseline"]["rollouts"][1]["position"] = 7;  // beyond the batch
+  EXPECT_NE(load_error(j).find("baseline.rollouts[1].position"), std::string::npos) << load_error(j);
+  j = good;
+  j["baseline"]["rollouts"][0]["states"][1] = json::array({1.0});
+  EXPECT_NE(load_error(j).find("baseline.rollouts[0].states[1]"), std::string::npos) << load_error(j);
   j = good;
   j["version"] = 1;
   EXPECT_NE(load_error(j).find("version"), std::string::npos);

@@ -79,9 +79,30 @@ TrialRunner::TrialRunner(std::shared_ptr<const NominalModel> model,
       task_(task),
       training_sampler_(std::move(training_sampler)),
       trial_((trial.validate(), std::move(trial))),
+      check_(learner.trust_region),
       learner_(make_problem(std::move(model), std::move(policy), task, std::move(learner), trial_,
                             training_sampler_.get()),
-               trial_.batch_size) {}
+               trial_.batch_size) {
+  validate_realized_check(trial_, check_);
+}
+
+void validate_realized_check(const TrialSettings& trial, const TrustRegionSettings& trust_region) {
+  if (!trust_region.realized_check_on()) return;
+  const int r = trust_region.realized_check_rollouts, b = trial.batch_size;
+  if (r > b)
+    throw SettingError("realized_check_rollouts", "(" + std::to_string(r) + ") must not exceed the batch size (" +
+                                                      std::to_string(b) + ")");
+  if (trial.training_references.empty() && r >= b)
+    throw SettingError("realized_check_rollouts",
+                       "(" + std::to_string(r) + ") must be below the batch size (" + std::to_string(b) +
+                           ") when training references are sampled, so that every batch has new ones");
+}
+
+const Trajectory* MeasuredBatch::at(int p) const {
+  for (std::size_t i = 0; i < positions.size(); ++i)
+    if (positions[i] == p) return &rollouts[i];
+  return nullptr;
+}
 
 std::uint64_t TrialRunner::rollout_seed_base(std::uint64_t trial_seed, int update, int kind) {
   return mix(mix(mix(trial_seed) ^ static_cast<std::uint64_t>(update)) ^
@@ -166,6 +187,178 @@ std::vector<Trajectory> TrialRunner::training_batch(TrialState& s, IterationMetr
   return usable;
 }
 
+void TrialRunner::step_from(const std::vector<Trajectory>& batch, TrialState& s, UpdateSummary& u) {
+  const Vector before = s.theta;
+  learner_.update(batch, s.theta, u);
+  if (u.accepted()) s.previous_theta = before;
+}
+
+void TrialRunner::plain_update(TrialState& s, IterationMetrics& m) {
+  TrustRegion& trust_region = learner_.trust_region();
+  const std::vector<Trajectory> usable = training_batch(s, m);
+  // Samples are rollouts the real system delivered (diverged ones included: they were flown).
+  m.samples = s.history.back().samples + trial_.batch_size - m.batch_failed;
+  UpdateSummary& u = m.update_summary;
+  const bool stepped = s.previous_theta.size() > 0;
+  if (stepped && m.batch_diverged > 0) {
+    // The last step produced diverging rollouts: undo it and tighten the trust region.
+    s.theta = s.previous_theta;
+    s.previous_theta.resize(0);
+    trust_region.undo_step();
+    u.outcome = UpdateOutcome::StepUndone;
+  } else if (usable.empty() && m.batch_diverged == 0) {
+    u.outcome = UpdateOutcome::NoUsableBatch;
+  } else if (usable.empty()) {
+    trust_region.undo_step();
+    u.outcome = UpdateOutcome::AllDiverged;
+  } else {
+    step_from(usable, s, u);
+  }
+}
+
+std::vector<int> TrialRunner::check_positions() const {
+  // Evenly spaced, so that with fixed references repeated in blocks every reference is checked.
+  std::vector<int> p;
+  const int r = check_.realized_check_rollouts, b = trial_.batch_size;
+  for (int j = 0; j < r; ++j) p.push_back(j * b / r);
+  return p;
+}
+
+std::vector<Trajectory> TrialRunner::fly_positions(const Vector& theta, const std::vector<Vector>& refs,
+                                                   const std::vector<int>& positions,
+                                                   std::uint64_t seed_base, IterationMetrics& m) const {
+  std::vector<Trajectory> out(positions.size());
+  const int threads = real_->concurrent_rollouts() ? trial_.threads : 1;
+  detail::parallel_for(
+      threads, static_cast<int>(positions.size()),
+      [&](int i) {
+        const int p = positions[i];
+        out[i] = real_->rollout_seeded(*policy_, theta, task_.initial_state, refs[p], task_.horizon,
+                                       mix(seed_base ^ static_cast<std::uint64_t>(p)));
+      },
+      /*dynamic_schedule=*/true);
+  for (const Trajectory& tr : out) {
+    if (!tr.failure.empty()) {
+      ++m.batch_failed;
+      if (m.delivery_failure.empty()) m.delivery_failure = tr.failure;
+    } else if (!tr.is_finite()) {
+      ++m.batch_diverged;
+    }
+  }
+  return out;
+}
+
+void TrialRunner::checked_update(TrialState& s, IterationMetrics& m) {
+  // Every batch is flown at a θ the real system has confirmed, or first confirms the pending
+  // step on `check_positions()` of the baseline; the last update takes no unchecked step.
+  TrustRegion& trust_region = learner_.trust_region();
+  UpdateSummary& u = m.update_summary;
+  const bool last = m.update == trial_.updates;
+  const int b = trial_.batch_size;
+  const std::uint64_t seed_base = rollout_seed_base(s.seed, m.update, 0);
+  const auto t0 = Clock::now();
+  int flown = 0;
+  auto finish = [&] {
+    m.samples = s.history.back().samples + flown - m.batch_failed;
+    m.rollout_seconds = seconds_since(t0);
+  };
+  auto undo_and_recompute = [&](RealizedCheck why) {
+    m.realized_check = why;
+    s.theta = s.previous_theta;
+    s.previous_theta.resize(0);
+    trust_region.undo_step(s.history.back().update_summary.step_norm_inf);
+    // The baseline was flown at the restored θ: learn from it again, at the smaller δ.
+    double cost = 0;
+    for (const Trajectory& tr : s.baseline.rollouts) cost += task_.cost(tr);
+    m.learning_cost = cost / static_cast<double>(s.baseline.rollouts.size());
+    finish();
+    if (last) u.outcome = UpdateOutcome::FinalCheck;
+    else step_from(s.baseline.rollouts, s, u);
+  };
+
+  MeasuredBatch batch;
+  batch.references.resize(b);
+  std::vector<Trajectory> at_position(b);
+  std::vector<bool> done(b, false);
+  const bool pending = s.previous_theta.size() > 0 && !s.baseline.empty();
+  if (pending) {
+    const std::vector<int> positions = check_positions();
+    const std::vector<Trajectory> check = fly_positions(s.theta, s.baseline.references, positions, seed_base, m);
+    flown += static_cast<int>(positions.size());
+    m.check_rollouts = static_cast<int>(positions.size());
+    double after = 0, before = 0, after_all = 0;
+    int compared = 0, usable = 0;
+    for (std::size_t i = 0; i < positions.size(); ++i) {
+      const int p = positions[i];
+      batch.references[p] = s.baseline.references[p];
+      at_position[p] = check[i];
+      done[p] = true;
+      if (!check[i].failure.empty() || !check[i].is_finite()) continue;
+      after_all += task_.cost(check[i]);
+      ++usable;
+      if (const Trajectory* old = s.baseline.at(p)) {
+        after += task_.cost(check[i]);
+        before += task_.cost(*old);
+        ++compared;
+      }
+    }
+    if (usable > 0) m.check_cost = after_all / usable;
+    if (compared > 0) m.check_baseline_cost = before / compared;
+    if (m.batch_diverged > 0) return undo_and_recompute(RealizedCheck::Diverged);
+    if (compared > 0 && trust_region.realized_increase(before / compared, after / compared))
+      return undo_and_recompute(RealizedCheck::Increased);
+    m.realized_check = RealizedCheck::Passed;
+    if (last) {
+      s.previous_theta.resize(0);
+      m.learning_cost = m.check_cost;
+      u.outcome = UpdateOutcome::FinalCheck;
+      return finish();
+    }
+  } else if (last) {
+    // θ is confirmed and a step now could not be: nothing to fly.
+    m.learning_cost = std::numeric_limits<double>::quiet_NaN();
+    u.outcome = UpdateOutcome::FinalCheck;
+    return finish();
+  }
+
+  std::vector<int> rest;
+  for (int p = 0; p < b; ++p) {
+    if (done[p]) continue;
+    rest.push_back(p);
+    batch.references[p] = trial_.training_references.empty()
+                              ? training_sampler_->sample(s.training_rng)
+                              : trial_.training_references[p / trial_.rollouts_per_reference];
+  }
+  const std::vector<Trajectory> flown_rest = fly_positions(s.theta, batch.references, rest, seed_base, m);
+  flown += static_cast<int>(rest.size());
+  for (std::size_t i = 0; i < rest.size(); ++i) at_position[rest[i]] = flown_rest[i];
+  if (pending && m.batch_diverged > 0) return undo_and_recompute(RealizedCheck::Diverged);
+  s.previous_theta.resize(0);  // θ is confirmed: this batch becomes the baseline
+
+  double cost = 0;
+  for (int p = 0; p < b; ++p) {
+    Trajectory& tr = at_position[p];
+    if (!tr.failure.empty() || !tr.is_finite()) continue;
+    cost += task_.cost(tr);
+    batch.positions.push_back(p);
+    batch.rollouts.push_back(std::move(tr));
+  }
+  finish();
+  if (batch.rollouts.empty()) {
+    m.learning_cost = std::numeric_limits<double>::infinity();
+    if (m.batch_diverged > 0) {
+      trust_region.undo_step();
+      u.outcome = UpdateOutcome::AllDiverged;
+    } else {
+      u.outcome = UpdateOutcome::NoUsableBatch;
+    }
+    return;
+  }
+  m.learning_cost = cost / static_cast<double>(batch.rollouts.size());
+  s.baseline = std::move(batch);
+  step_from(s.baseline.rollouts, s, u);
+}
+
 void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
   TrustRegion& trust_region = learner_.trust_region();
   if (s.history.empty()) {
@@ -181,31 +374,11 @@ void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
   while (!s.finished() && s.completed_updates < trial_.updates) {
     IterationMetrics m;
     m.update = s.completed_updates + 1;
-    const std::vector<Trajectory> usable = training_batch(s, m);
-    // Samples are rollouts the real system delivered (diverged ones included: they were flown).
-    m.samples = s.history.back().samples + trial_.batch_size - m.batch_failed;
+    if (check_.realized_check_on())
+      checked_update(s, m);
+    else
+      plain_update(s, m);
     UpdateSummary& u = m.update_summary;
-    const bool stepped = s.previous_theta.size() > 0;
-    // The realized check compares costs of the same references only (fixed training references).
-    const bool realized_increase = stepped && !usable.empty() && !trial_.training_references.empty() &&
-                                   trust_region.realized_increase(s.history.back().learning_cost, m.learning_cost);
-    if (stepped && (m.batch_diverged > 0 || realized_increase)) {
-      // The last step produced diverging rollouts, or the real system measured it as worse:
-      // undo it and tighten the trust region.
-      s.theta = s.previous_theta;
-      s.previous_theta.resize(0);
-      trust_region.undo_step();
-      u.outcome = m.batch_diverged > 0 ? UpdateOutcome::StepUndone : UpdateOutcome::RealizedIncrease;
-    } else if (usable.empty() && m.batch_diverged == 0) {
-      u.outcome = UpdateOutcome::NoUsableBatch;
-    } else if (usable.empty()) {
-      trust_region.undo_step();
-      u.outcome = UpdateOutcome::AllDiverged;
-    } else {
-      const Vector before = s.theta;
-      learner_.update(usable, s.theta, u);
-      if (u.accepted()) s.previous_theta = before;
-    }
     u.radius_next = trust_region.radius();
     s.consecutive_failures = u.counts_as_failure() ? s.consecutive_failures + 1 : 0;
     const std::vector<Trajectory> tests =

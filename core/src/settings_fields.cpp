@@ -47,8 +47,11 @@ const SettingTable<TrustRegionSettings>& trust_region_fields() {
       {"constraint_tolerance", "", "hybrid state-bound violation (units of the bound) that fails the check",
        +[](S& s) -> double& { return s.constraint_tolerance; }, Range{0.0, kInf, false, false, true}},
       {"realized_increase_tolerance", "",
-       "with fixed training references: undo a step when the next batch costs more than this fraction above the last (inf: off)",
+       "realized check: undo a step when re-flown references cost more than this fraction above their cost before it (inf: off)",
        +[](S& s) -> double& { return s.realized_increase_tolerance; }, Range{0.0, kInf, false, false, true}},
+      {"realized_check_rollouts", "",
+       "references of the last batch re-flown with the stepped θ for the realized check",
+       +[](S& s) -> int& { return s.realized_check_rollouts; }, Range{1, 1e6}},
   };
   return t;
 }

@@ -23,9 +23,15 @@ constexpr NameTable<UpdateOutcome, 7> kUpdateNames{{
     {UpdateOutcome::Accepted, "accepted"},
     {UpdateOutcome::Rejected, "rejected"},
     {UpdateOutcome::StepUndone, "step_undone"},
-    {UpdateOutcome::RealizedIncrease, "realized_increase"},
+    {UpdateOutcome::FinalCheck, "final_check"},
     {UpdateOutcome::AllDiverged, "all_diverged"},
     {UpdateOutcome::NoUsableBatch, "no_usable_batch"},
+}};
+constexpr NameTable<RealizedCheck, 4> kRealizedCheckNames{{
+    {RealizedCheck::NotMade, "none"},
+    {RealizedCheck::Passed, "passed"},
+    {RealizedCheck::Increased, "increased"},
+    {RealizedCheck::Diverged, "diverged"},
 }};
 constexpr NameTable<TrialTermination, 3> kTerminationNames{{
     {TrialTermination::Running, "running"},
@@ -63,6 +69,10 @@ const std::string& update_outcome_names() {
   static const std::string s = joined(kUpdateNames);
   return s;
 }
+const std::string& realized_check_names() {
+  static const std::string s = joined(kRealizedCheckNames);
+  return s;
+}
 const std::string& qp_status_names() {
   static const std::string s = [] {
     std::string out;
@@ -76,9 +86,13 @@ const std::string& qp_status_names() {
 
 std::string_view to_string(AttemptOutcome v) { return name_of(kAttemptNames, v); }
 std::string_view to_string(UpdateOutcome v) { return name_of(kUpdateNames, v); }
+std::string_view to_string(RealizedCheck v) { return name_of(kRealizedCheckNames, v); }
 std::string_view to_string(TrialTermination v) { return name_of(kTerminationNames, v); }
 std::optional<AttemptOutcome> attempt_outcome_from(std::string_view n) { return value_of(kAttemptNames, n); }
 std::optional<UpdateOutcome> update_outcome_from(std::string_view n) { return value_of(kUpdateNames, n); }
+std::optional<RealizedCheck> realized_check_from(std::string_view n) {
+  return value_of(kRealizedCheckNames, n);
+}
 std::optional<TrialTermination> trial_termination_from(std::string_view n) {
   return value_of(kTerminationNames, n);
 }
@@ -104,7 +118,6 @@ int UpdateSummary::total_qp_iterations() const {
 bool UpdateSummary::counts_as_failure() const {
   switch (outcome) {
     case UpdateOutcome::StepUndone:
-    case UpdateOutcome::RealizedIncrease:
     case UpdateOutcome::AllDiverged:
     case UpdateOutcome::NoUsableBatch:
       return true;
@@ -112,6 +125,7 @@ bool UpdateSummary::counts_as_failure() const {
     case UpdateOutcome::Rejected:
       return !attempts.empty() && attempts.back().qp_status != QpStatus::Solved;
     case UpdateOutcome::None:
+    case UpdateOutcome::FinalCheck:
       return false;
   }
   return false;

@@ -51,8 +51,8 @@ void TrustRegion::reject() {
   set_radius(std::max(settings_.min_radius, attempt_radius_ * settings_.shrink_factor));
 }
 
-void TrustRegion::undo_step() {
-  set_radius(std::max(settings_.min_radius, radius_ * settings_.shrink_factor));
+void TrustRegion::undo_step(double step_norm) {
+  set_radius(std::max(settings_.min_radius, std::min(radius_, step_norm) * settings_.shrink_factor));
 }
 
 }  // namespace hygipo

@@ -12,6 +12,10 @@ const std::string& qp_status_of_final_attempt_doc() {
   static const std::string s = "QP status of the final attempt (" + qp_status_names() + ")";
   return s;
 }
+const std::string& realized_check_doc() {
+  static const std::string s = "realized check of the previous update's step (" + realized_check_names() + ")";
+  return s;
+}
 using nlohmann::json;
 using M = IterationMetrics;
 using A = Attempt;
@@ -232,6 +236,18 @@ const std::vector<Field<M>>& metric_fields() {
        [](M& m, const FieldValue& v) { m.update_summary.hybrid_start_cost = as_real(v); }, true},
       {"ratio", "", "ρ of the final attempt",
        [](const M& m) { return real(fin(m).ratio); }, nullptr, true},
+      {"realized_check", "", realized_check_doc(),
+       [](const M& m) -> FieldValue { return std::string(to_string(m.realized_check)); },
+       [](M& m, const FieldValue& v) { m.realized_check = enum_from(v, &realized_check_from); }, true},
+      {"check_rollouts", "", "rollouts re-flown for the realized check (included in samples)",
+       [](const M& m) { return count(m.check_rollouts); },
+       [](M& m, const FieldValue& v) { m.check_rollouts = as_int(v); }, true},
+      {"check_cost", "", "mean J of the check's rollouts with the stepped θ",
+       [](const M& m) { return real(m.check_cost); },
+       [](M& m, const FieldValue& v) { m.check_cost = as_real(v); }, true},
+      {"check_baseline_cost", "", "mean J of the same batch positions before the step",
+       [](const M& m) { return real(m.check_baseline_cost); },
+       [](M& m, const FieldValue& v) { m.check_baseline_cost = as_real(v); }, true},
       {"update_seconds", "s", "wall time of the update",
        [](const M& m) { return real(m.update_summary.total_seconds); },
        [](M& m, const FieldValue& v) { m.update_summary.total_seconds = as_real(v); }, true, true},
@@ -294,6 +310,69 @@ const std::vector<Field<A>>& attempt_fields() {
   return fields;
 }
 
+namespace {
+// A matrix as an array of its columns (a trajectory's states x_0..x_N, inputs u_0..u_{N-1}).
+json columns(const Matrix& m) {
+  json a = json::array();
+  for (Index c = 0; c < m.cols(); ++c) a.push_back(vec(m.col(c)));
+  return a;
+}
+Matrix from_columns(const json& j, Index rows, const std::string& source, const std::string& where) {
+  if (!j.is_array() || j.empty()) bad(source, where, "must be a non-empty array of columns");
+  Matrix m(rows, static_cast<Index>(j.size()));
+  for (std::size_t c = 0; c < j.size(); ++c) {
+    const Vector col = to_finite_vec(j[c], source, where + "[" + std::to_string(c) + "]");
+    if (col.size() != rows) bad(source, where + "[" + std::to_string(c) + "]", "must be as long as the first column");
+    m.col(static_cast<Index>(c)) = col;
+  }
+  return m;
+}
+
+json batch_to_json(const MeasuredBatch& b) {
+  json j;
+  j["references"] = json::array();
+  for (const Vector& r : b.references) j["references"].push_back(vec(r));
+  j["rollouts"] = json::array();
+  for (std::size_t i = 0; i < b.rollouts.size(); ++i)
+    j["rollouts"].push_back({{"position", b.positions[i]},
+                             {"states", columns(b.rollouts[i].states)},
+                             {"inputs", columns(b.rollouts[i].inputs)}});
+  return j;
+}
+
+MeasuredBatch batch_from_json(const json& j, const std::string& source) {
+  MeasuredBatch b;
+  if (!j.is_object()) bad(source, "baseline", "must be an object");
+  const auto refs = j.find("references"), rolls = j.find("rollouts");
+  if (refs == j.end() || !refs->is_array()) bad(source, "baseline.references", "must be an array");
+  if (rolls == j.end() || !rolls->is_array()) bad(source, "baseline.rollouts", "must be an array");
+  for (std::size_t i = 0; i < refs->size(); ++i)
+    b.references.push_back(to_finite_vec((*refs)[i], source, "baseline.references[" + std::to_string(i) + "]"));
+  for (std::size_t i = 0; i < rolls->size(); ++i) {
+    const std::string where = "baseline.rollouts[" + std::to_string(i) + "]";
+    const json& r = (*rolls)[i];
+    if (!r.is_object() || !r.contains("position") || !r["position"].is_number_integer())
+      bad(source, where + ".position", "must be an integer");
+    const int p = r["position"].get<int>();
+    if (p < 0 || p >= static_cast<int>(b.references.size()) || (!b.positions.empty() && p <= b.positions.back()))
+      bad(source, where + ".position", "must be an ascending position of the batch");
+    if (!r.contains("states") || !r.contains("inputs")) bad(source, where, "must hold states and inputs");
+    const json& st = r["states"];
+    const json& in = r["inputs"];
+    if (!st.is_array() || st.empty() || !st[0].is_array() || !in.is_array() || in.empty() || !in[0].is_array())
+      bad(source, where, "must hold non-empty states and inputs");
+    Trajectory t;
+    t.states = from_columns(st, static_cast<Index>(st[0].size()), source, where + ".states");
+    t.inputs = from_columns(in, static_cast<Index>(in[0].size()), source, where + ".inputs");
+    if (t.states.cols() != t.inputs.cols() + 1) bad(source, where, "must have one more state than inputs");
+    t.reference = b.references[p];
+    b.positions.push_back(p);
+    b.rollouts.push_back(std::move(t));
+  }
+  return b;
+}
+}  // namespace
+
 json trial_state_to_json(const TrialState& s) {
   json j;
   j["format"] = "hygipo-checkpoint";
@@ -304,6 +383,7 @@ json trial_state_to_json(const TrialState& s) {
   j["termination"] = to_string(s.termination);
   j["theta"] = vec(s.theta);
   j["previous_theta"] = vec(s.previous_theta);
+  j["baseline"] = batch_to_json(s.baseline);
   j["training_rng"] = s.training_rng.state();
   j["consecutive_failures"] = s.consecutive_failures;
   j["trust_radius"] = num(s.trust_radius);
@@ -329,7 +409,8 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
                      (version == j.end() ? std::string("(none)") : version->dump()) +
                      ", this hygipo reads version " + std::to_string(kCheckpointVersion) +
                      " only (version 1 held options that were removed, version 2 counted "
-                     "undelivered test rollouts as diverged); start a new run, or "
+                     "undelivered test rollouts as diverged, version 3 had no realized-check "
+                     "baseline); start a new run, or "
                      "finish this one with the hygipo that wrote it");
   auto at = [&](const char* key) -> const json& {
     const auto it = j.find(key);
@@ -349,6 +430,7 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
   s.previous_theta = to_finite_vec(at("previous_theta"), source, "previous_theta");
   if (s.previous_theta.size() != 0 && s.previous_theta.size() != s.theta.size())
     bad(source, "previous_theta", "must be empty or as long as theta");
+  s.baseline = batch_from_json(at("baseline"), source);
   const json& rng = at("training_rng");
   if (!rng.is_array() || rng.size() != 4) bad(source, "training_rng", "must be an array of 4 integers");
   Rng::State st{};

@@ -254,6 +254,11 @@ void BenchmarkConfig::validate() const {
   } catch (const SettingError& e) {
     throw SettingError(config_key_of_trial_field(e.key()), e.rule());
   }
+  try {
+    validate_realized_check(trial, learner.trust_region);
+  } catch (const SettingError& e) {
+    throw SettingError("trust_region." + e.key(), e.rule() + " (experiment.batch_size)");
+  }
 }
 
 BenchmarkConfig config_from_json(const json& j, const std::string& source) {

@@ -80,6 +80,7 @@ void UserProblem::validate() const {
     throw InputError("problem: training and test reference samplers are required");
   UpdateProblem{nominal, policy, task, learner, {}}.validate();
   trial.validate();
+  validate_realized_check(trial, learner.trust_region);
   if (policy->reference_dim() != nominal->state_dim())
     throw InputError("problem: the policy's references have " + std::to_string(policy->reference_dim()) +
                      " entries; references are target states and need " +

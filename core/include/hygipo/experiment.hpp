@@ -4,6 +4,7 @@
 #pragma once
 
 #include <functional>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -29,6 +30,12 @@ struct TrialSettings {
   void validate() const;
 };
 
+/// The realized check's rule between trial and trust-region settings: realized_check_rollouts
+/// ≤ batch_size, and < batch_size with sampled training references (every batch then has new
+/// references). Throws SettingError keyed "realized_check_rollouts" (in trust_region); no-op
+/// when the check is off.
+void validate_realized_check(const TrialSettings& trial, const TrustRegionSettings& trust_region);
+
 /// Metrics of one evaluation point (spec §6): after `update` updates and `samples` real rollouts
 /// delivered for learning.
 struct IterationMetrics {
@@ -42,9 +49,24 @@ struct IterationMetrics {
   int batch_diverged = 0;           ///< batch rollouts that diverged
   int batch_failed = 0;             ///< batch rollouts the real system could not deliver
   std::string delivery_failure;     ///< the first undelivered (batch, else test) rollout's reason
+  RealizedCheck realized_check = RealizedCheck::NotMade;  ///< check of the previous update's step
+  int check_rollouts = 0;           ///< rollouts flown for that check (counted in samples)
+  double check_cost = std::numeric_limits<double>::quiet_NaN();  ///< their mean J at the stepped θ
+  /// Mean J of the same batch positions' rollouts before the step (NaN when none compared).
+  double check_baseline_cost = std::numeric_limits<double>::quiet_NaN();
   UpdateSummary update_summary;     ///< outcome None at update 0
   double rollout_seconds = 0;       ///< wall time of the batch rollouts
   double test_seconds = 0;
+};
+
+/// A batch as the realized check keeps it: every position's reference and the usable rollouts.
+struct MeasuredBatch {
+  std::vector<Vector> references;  ///< reference of each batch position
+  std::vector<int> positions;      ///< batch position of each usable rollout (ascending)
+  std::vector<Trajectory> rollouts;  ///< the usable (delivered, finite) rollouts
+  bool empty() const { return references.empty(); }
+  /// The usable rollout at batch position p, or nullptr.
+  const Trajectory* at(int p) const;
 };
 
 /// Everything needed to continue a trial bitwise.
@@ -54,7 +76,13 @@ struct TrialState {
   int completed_updates = 0;
   TrialTermination termination = TrialTermination::Running;
   Vector theta;
-  Vector previous_theta;          ///< θ before the last accepted step (for undoing it), may be empty
+  /// θ before the last accepted step while that step is not yet confirmed by the real system
+  /// (for undoing it); empty otherwise.
+  Vector previous_theta;
+  /// With the realized check on: the last batch flown at the last confirmed θ (previous_theta
+  /// while a step is pending, else theta), against which a pending step is checked and from
+  /// which the update is recomputed when the check fails. Empty with the check off.
+  MeasuredBatch baseline;
   Rng training_rng;
   std::vector<Vector> test_references;
   int consecutive_failures = 0;
@@ -103,11 +131,23 @@ class TrialRunner {
  private:
   /// The batch of update `update`: rollouts of θ, split into usable ones and counts.
   std::vector<Trajectory> training_batch(TrialState& s, IterationMetrics& m);
+  /// One update without the realized check (the paper's loop).
+  void plain_update(TrialState& s, IterationMetrics& m);
+  /// One update with the realized check (docs/algorithm.md, "Realized check").
+  void checked_update(TrialState& s, IterationMetrics& m);
+  /// Learner step from `batch` measured at s.theta; on acceptance s.previous_theta = old θ.
+  void step_from(const std::vector<Trajectory>& batch, TrialState& s, UpdateSummary& u);
+  /// Flies θ at the given batch positions, booking failures and divergences in m.
+  std::vector<Trajectory> fly_positions(const Vector& theta, const std::vector<Vector>& refs,
+                                        const std::vector<int>& positions, std::uint64_t seed_base,
+                                        IterationMetrics& m) const;
+  std::vector<int> check_positions() const;
   std::shared_ptr<const Policy> policy_;
   std::shared_ptr<const RealSystem> real_;
   TaskSpec task_;
   std::shared_ptr<const ReferenceSampler> training_sampler_;
   TrialSettings trial_;
+  TrustRegionSettings check_;  ///< the learner's trust-region settings (the realized check's fields)
   Learner learner_;
 };
 

@@ -27,10 +27,20 @@ enum class UpdateOutcome {
   Accepted,       ///< a step was applied to θ
   Rejected,       ///< every attempt failed: θ unchanged, δ shrunk
   StepUndone,     ///< the batch after the last step had diverged rollouts: step undone, δ shrunk
-  RealizedIncrease,  ///< the batch after the last step cost more than the one before it on the
-                     ///< same references (trust_region.realized_increase_tolerance): undone, δ shrunk
+  FinalCheck,     ///< the last update with the realized check on: the previous step was checked
+                  ///< on the real system and no new, unchecked step was taken
   AllDiverged,    ///< every batch rollout diverged and there was no step to undo: δ shrunk
   NoUsableBatch   ///< the real system delivered no rollout: nothing to learn from
+};
+
+/// The realized check of the step taken in the previous update
+/// (trust_region.realized_increase_tolerance finite, docs/algorithm.md): some of the previous
+/// batch's references re-flown with the stepped θ.
+enum class RealizedCheck {
+  NotMade,    ///< off, or no step was pending
+  Passed,     ///< the re-flown rollouts did not cost more than the tolerance allows: step kept
+  Increased,  ///< they cost more: step undone, δ shrunk, the update recomputed from the old batch
+  Diverged    ///< a rollout with the stepped θ diverged: step undone likewise
 };
 
 /// Why a trial is no longer running.
@@ -44,12 +54,15 @@ enum class TrialTermination {
 const std::string& attempt_outcome_names();
 const std::string& update_outcome_names();
 const std::string& qp_status_names();
+const std::string& realized_check_names();
 std::string_view to_string(AttemptOutcome v);
 std::string_view to_string(UpdateOutcome v);
+std::string_view to_string(RealizedCheck v);
 std::string_view to_string(TrialTermination v);
 /// Inverse of to_string; nullopt for an unknown name.
 std::optional<AttemptOutcome> attempt_outcome_from(std::string_view name);
 std::optional<UpdateOutcome> update_outcome_from(std::string_view name);
+std::optional<RealizedCheck> realized_check_from(std::string_view name);
 std::optional<TrialTermination> trial_termination_from(std::string_view name);
 std::optional<QpStatus> qp_status_from(std::string_view name);
 

@@ -24,10 +24,15 @@ struct TrustRegionSettings {
   /// Hybrid-predicted state-bound violation (in units of the bound's magnitude) that counts as
   /// a failed check.
   double constraint_tolerance = 0.1;
-  /// Realized check, for trials whose batches fly the same references every update: an
-  /// accepted step is undone (θ restored, δ shrunk) when the next batch's measured cost exceeds
-  /// the previous batch's by more than this fraction of it. ∞: off (the check is not made).
+  /// Realized check (docs/algorithm.md): after an accepted step, the next batch first re-flies
+  /// `realized_check_rollouts` of the previous batch's references with the stepped θ; the step
+  /// is undone (θ restored, δ shrunk, the update recomputed from the previous batch) when they
+  /// cost more than this fraction above what they cost before the step. ∞: off.
   double realized_increase_tolerance = std::numeric_limits<double>::infinity();
+  /// Rollouts re-flown for the realized check (evenly spaced positions of the batch; below the
+  /// batch size when training references are sampled, so that every batch has new ones).
+  int realized_check_rollouts = 1;
+  bool realized_check_on() const { return std::isfinite(realized_increase_tolerance); }
   /// Throws InputError naming the violated rule (key paths relative to this struct).
   void validate() const;
 };
@@ -44,8 +49,8 @@ class TrustRegion {
   /// Continues from a checkpointed δ (must lie in [min_radius, max_radius]).
   void restore(double radius);
 
-  /// The realized check: true when a batch measured at the stepped θ cost `after` against
-  /// `before` at the previous θ (same references), an increase beyond the tolerance. The
+  /// The realized check: true when rollouts flown with the stepped θ cost `after` against
+  /// `before` for the same references at the previous θ, an increase beyond the tolerance. The
   /// caller then undoes the step (undo_step).
   bool realized_increase(double before, double after) const {
     return after > before + settings_.realized_increase_tolerance * std::abs(before);
@@ -64,9 +69,11 @@ class TrustRegion {
   void accept(double ratio, double step_norm);
   /// The search ended without an accepted step: δ ← max(min_radius, attempt radius · shrink).
   void reject();
-  /// The real system punished the last accepted step (its rollouts diverged) and the trial
-  /// undid it: δ ← max(min_radius, δ · shrink).
-  void undo_step();
+  /// The real system punished the last accepted step (its rollouts diverged, or the realized
+  /// check failed) and the trial undid it: δ ← max(min_radius, min(δ, |θ̂|∞) · shrink), where
+  /// |θ̂|∞ = `step_norm` is the undone step's length (∞: unknown). Shrinking from the step, not
+  /// from δ, matters when the step was inside the region: the retry must differ from it.
+  void undo_step(double step_norm = std::numeric_limits<double>::infinity());
 
  private:
   void set_radius(double r);
