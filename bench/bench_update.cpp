@@ -2,6 +2,10 @@
 // parameters, state constraints on) and of its phases. Run: build/hygipo_bench
 #include <benchmark/benchmark.h>
 
+#include <cmath>
+#include <fstream>
+#include <string>
+
 #include "hygipo/blas.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
@@ -116,6 +120,63 @@ BENCHMARK(BM_FullUpdateConstrained)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->MinTime(3);
+
+/// Peak resident memory since the last reset_peak_memory(), bytes (Linux: VmHWM).
+double peak_memory_bytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmHWM:", 0) == 0) return 1024.0 * std::stod(line.substr(6));
+  return std::nan("");
+}
+void reset_peak_memory() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+/// Cost growth (issue 13 #4): one update of the first-update fixture with hidden layers
+/// {h, h}, batch b and horizon N (args h, b, N), 2 threads; `peak_GB` is the process's peak
+/// resident memory during fixture and update.
+void BM_ScalingUpdate(benchmark::State& state) {
+  reset_peak_memory();
+  const int h = static_cast<int>(state.range(0)), b = static_cast<int>(state.range(1));
+  const int horizon = static_cast<int>(state.range(2));
+  quad::BenchmarkConfig config;
+  config.hidden_layers = {h, h};
+  config.task.horizon = horizon;
+  config.learner.threads = config.trial.threads = 2;
+  use_single_threaded_blas();
+  const quad::Benchmark bench = quad::make_benchmark(config);
+  Rng rng(0, 0), wrng(0, 1);
+  const Vector theta0 = bench.policy->initial_parameters(rng);
+  std::vector<Trajectory> batch;
+  for (int i = 0; i < b; ++i)
+    batch.push_back(bench.real->rollout(*bench.policy, theta0, bench.task.initial_state,
+                                        bench.waypoints->sample(wrng), bench.task.horizon));
+  double lin = 0, lifted = 0, build = 0, solve = 0, check = 0;
+  for (auto _ : state) {
+    Learner learner(UpdateProblem{bench.nominal, bench.policy, bench.task, config.learner, {}}, b);
+    Vector theta = theta0;
+    const UpdateSummary rec = learner.update(batch, theta);
+    lin += rec.linearization_seconds;
+    lifted += rec.lifted_seconds;
+    build += rec.qp_build_seconds;
+    solve += rec.qp_solve_seconds;
+    check += rec.check_seconds;
+    state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
+    benchmark::DoNotOptimize(theta.data());
+  }
+  const double it = static_cast<double>(state.iterations());
+  state.counters["params"] = bench.policy->num_params();
+  state.counters["linearize_s"] = lin / it;
+  state.counters["lifted_s"] = lifted / it;
+  state.counters["qp_build_s"] = build / it;
+  state.counters["qp_solve_s"] = solve / it;
+  state.counters["tr_check_s"] = check / it;
+  state.counters["peak_GB"] = peak_memory_bytes() / 1e9;
+}
+BENCHMARK(BM_ScalingUpdate)
+    ->ArgsProduct({{32, 64, 128}, {4, 16}, {100, 400}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
 
 }  // namespace
 

@@ -54,6 +54,11 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
   resize_if_needed(out.input_x0, N * ni, n);
   resize_if_needed(residuals, n, N);
 
+  constexpr Index S = kLiftedStageSteps;
+  resize_if_needed(ws.stage_cost, S * nc, k);
+  resize_if_needed(ws.stage_constraint, S * ng, k);
+  resize_if_needed(ws.stage_input, S * ni, k);
+
   LinearizationTimings timings;
   ws.m_prev.setZero();
   ws.mx_prev.setIdentity();
@@ -73,21 +78,28 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
     if (t > 0) ws.m_next.noalias() += ws.f_x * ws.m_prev;
     ws.A = ws.f_x;
     ws.A.noalias() += ws.f_u * ws.h_x;
+    const Index s = t % S;  // position in the stage
     for (Index r = 0; r < ni; ++r) {
       const int i = rows_.constraint_inputs[r];
-      out.input_theta.row(t * ni + r) = ws.n_theta.row(i);
+      ws.stage_input.row(s * ni + r) = ws.n_theta.row(i);
       out.input_x0.row(t * ni + r).noalias() = ws.h_x.row(i) * ws.mx_prev;
     }
     ws.mx_next.noalias() = ws.A * ws.mx_prev;
     for (Index r = 0; r < nc; ++r) {
       const int i = rows_.cost_states[r];
-      out.cost_theta.row(t * nc + r) = ws.m_next.row(i);
+      ws.stage_cost.row(s * nc + r) = ws.m_next.row(i);
       out.cost_x0.row(t * nc + r) = ws.mx_next.row(i);
     }
     for (Index r = 0; r < ng; ++r) {
       const int i = rows_.constraint_states[r];
-      out.constraint_theta.row(t * ng + r) = ws.m_next.row(i);
+      ws.stage_constraint.row(s * ng + r) = ws.m_next.row(i);
       out.constraint_x0.row(t * ng + r) = ws.mx_next.row(i);
+    }
+    if (s == S - 1 || t == N - 1) {  // flush steps t − s … t
+      const Index first = t - s, steps = s + 1;
+      out.input_theta.middleRows(first * ni, steps * ni) = ws.stage_input.topRows(steps * ni);
+      out.cost_theta.middleRows(first * nc, steps * nc) = ws.stage_cost.topRows(steps * nc);
+      out.constraint_theta.middleRows(first * ng, steps * ng) = ws.stage_constraint.topRows(steps * ng);
     }
     ws.m_prev.swap(ws.m_next);
     ws.mx_prev.swap(ws.mx_next);

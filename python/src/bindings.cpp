@@ -10,7 +10,9 @@
 
 #include "hygipo/policy_file.hpp"
 #include "hygipo/commands.hpp"
+#include "hygipo/blas.hpp"
 #include "hygipo/experiment.hpp"
+#include "hygipo/learner.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
@@ -140,6 +142,79 @@ class Simulator {
     write_policy_file(path, *bench_.policy, theta);
   }
   const quad::BenchmarkConfig& config() const { return cfg_; }
+
+  /// One learner update (the CLI's code) on a batch flown on the real system with θ to the given
+  /// waypoints (B × 3), `threads` threads: the new θ, the update's phase times [s], the batch
+  /// (states (N+1)×18 and raw outputs N×3 per rollout) and the first attempt's QP as the
+  /// learner solved it — min ½zᵀHz + gᵀz s.t. lower ≤ z ≤ upper, lo ≤ C z ≤ hi — with its
+  /// solution and objective. For references that time or re-solve the same update.
+  py::dict update(const Vector& theta, const RowMatrix& waypoints, int threads) const {
+    check_theta(theta);
+    if (waypoints.cols() != 3 || waypoints.rows() < 1)
+      throw InputError("waypoints must be a B × 3 array with B ≥ 1");
+    if (threads < 1) throw InputError("threads must be >= 1");
+    quad::BenchmarkConfig cfg = cfg_;
+    cfg.learner.threads = cfg.trial.threads = threads;
+    use_single_threaded_blas();
+    const int b = static_cast<int>(waypoints.rows());
+    std::vector<Trajectory> batch;
+    for (int i = 0; i < b; ++i)
+      batch.push_back(bench_.real->rollout(*bench_.policy, theta, bench_.task.initial_state,
+                                           quad::waypoint_reference(waypoints.row(i).transpose()),
+                                           bench_.task.horizon));
+    Learner learner(UpdateProblem{bench_.nominal, bench_.policy, bench_.task, cfg.learner, {}}, b);
+    py::dict qp;
+    learner.set_qp_observer([&](const QpSnapshot& q) {
+      if (q.attempt != 0) return;
+      Index rows = 0;
+      for (const RowBlock& blk : q.rows) rows += blk.rows->rows();
+      RowMatrix C(rows, q.hessian.cols());
+      Vector lo(rows), hi(rows);
+      Index r = 0;
+      for (const RowBlock& blk : q.rows) {
+        C.middleRows(r, blk.rows->rows()) = *blk.rows;
+        lo.segment(r, blk.rows->rows()) = blk.lo;
+        hi.segment(r, blk.rows->rows()) = blk.hi;
+        r += blk.rows->rows();
+      }
+      Matrix H = q.hessian.selfadjointView<Eigen::Lower>();
+      qp["H"] = H;
+      qp["g"] = q.gradient;
+      qp["lower"] = q.lower;
+      qp["upper"] = q.upper;
+      qp["C"] = C;
+      qp["lo"] = lo;
+      qp["hi"] = hi;
+      qp["z"] = q.result.z;
+      qp["objective"] = q.result.objective;
+      qp["status"] = to_string(q.result.status);
+      qp["setup_seconds"] = q.setup_seconds;
+      qp["solve_seconds"] = q.solve_seconds;
+    });
+    Vector next = theta;
+    const UpdateSummary u = learner.update(batch, next);
+    py::list states, outputs;
+    for (const Trajectory& tr : batch) {
+      states.append(RowMatrix(tr.states.transpose()));
+      outputs.append(RowMatrix(tr.inputs.transpose()));
+    }
+    py::dict seconds;
+    seconds["total"] = u.total_seconds;
+    seconds["linearization"] = u.linearization_seconds;
+    seconds["lifted"] = u.lifted_seconds;
+    seconds["qp_build"] = u.qp_build_seconds;
+    seconds["qp_solve"] = u.qp_solve_seconds;
+    seconds["check"] = u.check_seconds;
+    py::dict out;
+    out["theta"] = next;
+    out["outcome"] = std::string(to_string(u.outcome));
+    out["attempts"] = static_cast<int>(u.attempts.size());
+    out["seconds"] = seconds;
+    out["states"] = states;
+    out["outputs"] = outputs;
+    out["qp"] = qp;
+    return out;
+  }
 
  private:
   static void check_size(const Vector& v, Index n, const char* what) {
@@ -297,7 +372,8 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("command_limit", &Simulator::command_limit)
       .def_property_readonly("running_weight", &Simulator::running_weight)
       .def_property_readonly("terminal_weight", &Simulator::terminal_weight)
-      .def_property_readonly("waypoint_box", &Simulator::waypoint_box);
+      .def_property_readonly("waypoint_box", &Simulator::waypoint_box)
+      .def("update", &Simulator::update, py::arg("theta"), py::arg("waypoints"), py::arg("threads") = 2);
 
   py::class_<BatchSimulator>(m, "BatchSimulator")
       .def(py::init<int, const std::string&>(), py::arg("num_envs"), py::arg("config") = "")

@@ -43,9 +43,16 @@ class LinearizationWorkspace {
   Matrix m_prev, m_next;    // n × k
   Matrix mx_prev, mx_next;  // n × n
   Matrix n_theta;           // m × k
+  /// Row staging of the θ-columns of the lifted matrices: kLiftedStageSteps steps of selected
+  /// rows are gathered here (L2-resident) and copied to the (N·rows) × k outputs as one block,
+  /// so that each cache line of an output column is written once, not once per row.
+  Matrix stage_cost, stage_constraint, stage_input;
   Vector u, x_next;
   std::unique_ptr<PolicyData> policy_data;
 };
+
+/// Time steps staged per block copy (8 steps × 3 rows fill 3 whole 64-byte lines per column).
+inline constexpr Index kLiftedStageSteps = 8;
 
 struct LinearizationTimings {
   double jacobians_seconds = 0;  ///< f_A AD Jacobians and policy Jacobians
