@@ -132,5 +132,13 @@ def test_training_through_crazyflow_lowers_the_test_distance(tmp_path):
     rows = list(csv.DictReader(open(out / "trial_0" / "metrics.csv")))
     dist = [float(r["terminal_distance_mean"]) for r in rows]
     assert len(dist) == 4 and all(np.isfinite(dist))
-    assert int(rows[-1]["samples"]) == 12 and int(rows[-1]["batch_failed"]) == 0
+    # The config's realized check (2 of 4 re-flown): update 1 flies 4; a later update flies its 2
+    # check rollouts, plus 2 new ones when the check passed; the last one only checks.
+    flown = 4
+    for r in rows[2:]:
+        assert int(r["check_rollouts"]) == 2
+        passed_and_learning = r["realized_check"] == "passed" and r["outcome"] != "final_check"
+        flown += 2 + (2 if passed_and_learning else 0)
+    assert rows[-1]["outcome"] == "final_check"
+    assert int(rows[-1]["samples"]) == flown and int(rows[-1]["batch_failed"]) == 0
     assert dist[-1] < dist[0]
