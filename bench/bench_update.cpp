@@ -161,6 +161,8 @@ void BM_ScalingUpdate(benchmark::State& state) {
     solve += rec.qp_solve_seconds;
     check += rec.check_seconds;
     state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
+    state.counters["qp_iter"] = rec.total_qp_iterations();
+    state.counters["active_bounds"] = rec.final_attempt().qp_active_bounds;
     benchmark::DoNotOptimize(theta.data());
   }
   const double it = static_cast<double>(state.iterations());
