@@ -67,9 +67,36 @@ struct ConstrainedFixture : Fixture {
   }
 };
 
+/// Per-phase times of the updates of one benchmark, reported as mean counters, and the last
+/// update's QP counters.
+struct PhaseTotals {
+  double lin = 0, lifted = 0, build = 0, solve = 0, check = 0;
+  void add(benchmark::State& state, const UpdateSummary& rec) {
+    lin += rec.linearization_seconds;
+    lifted += rec.lifted_seconds;
+    build += rec.qp_build_seconds;
+    solve += rec.qp_solve_seconds;
+    check += rec.check_seconds;
+    state.counters["qp_iter"] = rec.total_qp_iterations();
+    state.counters["active_rows"] = rec.final_attempt().qp_active_rows;
+    state.counters["active_bounds"] = rec.final_attempt().qp_active_bounds;
+    state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
+    state.counters["ratio"] = rec.final_attempt().ratio;
+  }
+  void report(benchmark::State& state) const {
+    const double it = static_cast<double>(state.iterations());
+    state.counters["linearize_s"] = lin / it;
+    state.counters["lifted_s"] = lifted / it;
+    state.counters["qp_build_s"] = build / it;
+    state.counters["qp_solve_s"] = solve / it;
+    state.counters["tr_check_s"] = check / it;
+  }
+};
+
 void run_update_benchmark(benchmark::State& state, const Fixture& f, const double* start_radius) {
   const int threads = f.config.learner.threads;
-  double lin = 0, lifted = 0, build = 0, solve = 0, check = 0, rollout = 0;
+  PhaseTotals phases;
+  double rollout = 0;
   for (auto _ : state) {
     Learner learner(problem_of(f), 4);
     if (start_radius) learner.trust_region().restore(*start_radius);
@@ -81,26 +108,11 @@ void run_update_benchmark(benchmark::State& state, const Fixture& f, const doubl
       batch[i] = f.bench.real->rollout(*f.bench.policy, theta, f.bench.task.initial_state,
                                        f.batch[i].reference, f.bench.task.horizon);
     rollout += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const UpdateSummary rec = learner.update(batch, theta);
-    lin += rec.linearization_seconds;
-    lifted += rec.lifted_seconds;
-    build += rec.qp_build_seconds;
-    solve += rec.qp_solve_seconds;
-    check += rec.check_seconds;
-    state.counters["qp_iter"] = rec.total_qp_iterations();
-    state.counters["active_rows"] = rec.final_attempt().qp_active_rows;
-    state.counters["active_bounds"] = rec.final_attempt().qp_active_bounds;
-    state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
-    state.counters["ratio"] = rec.final_attempt().ratio;
+    phases.add(state, learner.update(batch, theta));
     benchmark::DoNotOptimize(theta.data());
   }
-  const double it = static_cast<double>(state.iterations());
-  state.counters["rollout_s"] = rollout / it;
-  state.counters["linearize_s"] = lin / it;
-  state.counters["lifted_s"] = lifted / it;
-  state.counters["qp_build_s"] = build / it;
-  state.counters["qp_solve_s"] = solve / it;
-  state.counters["tr_check_s"] = check / it;
+  state.counters["rollout_s"] = rollout / static_cast<double>(state.iterations());
+  phases.report(state);
 }
 void BM_FullUpdate(benchmark::State& state) {
   const Fixture f(static_cast<int>(state.range(0)));
@@ -150,28 +162,15 @@ void BM_ScalingUpdate(benchmark::State& state) {
   for (int i = 0; i < b; ++i)
     batch.push_back(bench.real->rollout(*bench.policy, theta0, bench.task.initial_state,
                                         bench.waypoints->sample(wrng), bench.task.horizon));
-  double lin = 0, lifted = 0, build = 0, solve = 0, check = 0;
+  PhaseTotals phases;
   for (auto _ : state) {
     Learner learner(UpdateProblem{bench.nominal, bench.policy, bench.task, config.learner, {}}, b);
     Vector theta = theta0;
-    const UpdateSummary rec = learner.update(batch, theta);
-    lin += rec.linearization_seconds;
-    lifted += rec.lifted_seconds;
-    build += rec.qp_build_seconds;
-    solve += rec.qp_solve_seconds;
-    check += rec.check_seconds;
-    state.counters["reopt"] = static_cast<double>(rec.attempts.size()) - 1;
-    state.counters["qp_iter"] = rec.total_qp_iterations();
-    state.counters["active_bounds"] = rec.final_attempt().qp_active_bounds;
+    phases.add(state, learner.update(batch, theta));
     benchmark::DoNotOptimize(theta.data());
   }
-  const double it = static_cast<double>(state.iterations());
+  phases.report(state);
   state.counters["params"] = bench.policy->num_params();
-  state.counters["linearize_s"] = lin / it;
-  state.counters["lifted_s"] = lifted / it;
-  state.counters["qp_build_s"] = build / it;
-  state.counters["qp_solve_s"] = solve / it;
-  state.counters["tr_check_s"] = check / it;
   state.counters["peak_GB"] = peak_memory_bytes() / 1e9;
 }
 BENCHMARK(BM_ScalingUpdate)
