@@ -50,3 +50,26 @@ def test_train_accepts_a_dict_and_reports_bad_input(tmp_path, paper_config):
         hygipo.train(cfg, str(tmp_path / "e"))
     with pytest.raises(hygipo.InputError, match="already exists"):
         hygipo.train(paper_config, str(tmp_path / "d"))
+
+
+def test_simulator_update_returns_the_qp_it_solved(paper_config):
+    """Simulator.update (the reference benchmarks' entry): the returned QP's solution satisfies
+    its bounds and rows, its objective is ½zᵀHz + gᵀz, and an accepted first attempt moved θ by z."""
+    from hygipo import _core
+
+    sim = _core.Simulator(1.2, 0.8, paper_config)
+    theta = sim.initial_parameters(0)
+    waypoints = np.array([[0.5, 0.5, 0.6], [0.2, 0.8, 0.3], [0.9, 0.1, 1.0], [0.4, 0.4, 0.4]])
+    r = sim.update(theta, waypoints, 1)
+    qp = r["qp"]
+    z, H, g, C = qp["z"], qp["H"], qp["g"], qp["C"]
+    assert qp["status"] == "solved" and len(r["states"]) == 4 and r["states"][0].shape == (401, 18)
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=0)
+    assert abs(0.5 * z @ H @ z + g @ z - qp["objective"]) <= 1e-9 * abs(qp["objective"])
+    assert np.all(z >= qp["lower"] - 1e-12) and np.all(z <= qp["upper"] + 1e-12)
+    Cz = C @ z
+    assert np.all(Cz >= qp["lo"] - 1e-6) and np.all(Cz <= qp["hi"] + 1e-6)
+    if r["outcome"] == "accepted" and r["attempts"] == 1:
+        np.testing.assert_allclose(r["theta"] - theta, z, rtol=0, atol=1e-14)
+    with pytest.raises(Exception, match="B × 3"):
+        sim.update(theta, np.zeros((4, 2)), 1)
