@@ -47,6 +47,8 @@ def train(binary, config, out, *extra, **kw):
 
 @pytest.mark.parametrize("sets, fragment", [
     (["task.running_position_weight=0", "task.terminal_position_weight=0"], "position_weight"),
+    (["trust_region.realized_increase_tolerance=0.1", "trust_region.realized_check_rollouts=4"],
+     "trust_region.realized_check_rollouts"),
     (["policy.hidden_layers=[100000,100000]"], "policy.hidden_layers"),
     (["policy.hidden_layers=[20000]"], "policy.hidden_layers"),
 ])
@@ -221,3 +223,24 @@ def test_run_without_any_delivered_test_rollout_is_not_a_success(hygipo_binary, 
     assert "the run has no result" in proc.stderr, proc.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert [r["trial"] for r in summary["no_result"]] == [0]
+
+
+def test_resume_refuses_a_baseline_that_does_not_fit_the_run(hygipo_binary, small_config,
+                                                             tmp_path):
+    """The realized check's baseline in a checkpoint must be this run's batch (sizes the
+    checkpoint reader cannot know); a damaged one is refused on resume, naming it."""
+    out = tmp_path / "run"
+    check = ["--set", "trust_region.realized_increase_tolerance=0.1",
+             "--set", "trust_region.realized_check_rollouts=2", "--set", "experiment.updates=2"]
+    assert train(hygipo_binary, small_config, out, *check).returncode == 0
+    ckpt = out / "trial_0" / "checkpoint.json"
+    state = json.loads(ckpt.read_text())
+    assert len(state["baseline"]["references"]) == 4 and state["baseline"]["rollouts"]
+    state["termination"], state["completed_updates"] = "running", 1
+    state["history"] = state["history"][:2]
+    good = json.dumps(state)
+    state["baseline"]["rollouts"][0]["states"] = [c[:5] for c in state["baseline"]["rollouts"][0]["states"]]
+    ckpt.write_text(json.dumps(state))
+    expect_refused(run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet"), "baseline")
+    ckpt.write_text(good)  # the intact baseline resumes
+    assert run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet").returncode == 0

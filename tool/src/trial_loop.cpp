@@ -29,6 +29,17 @@ void check_checkpoint_fits(const TrialState& s, const TrialLoop& l, int trial, c
     refuse("test_references do not match the run (" + std::to_string(l.trial.test_references) +
            " references of " + std::to_string(l.policy->reference_dim()) + " entries)");
   if (s.completed_updates > l.trial.updates) refuse("completed_updates exceeds the run's updates");
+  // The realized check's baseline: this run's batch, references, states, outputs and horizon.
+  const MeasuredBatch& b = s.baseline;
+  bool baseline_fits = b.empty() || static_cast<int>(b.references.size()) == l.trial.batch_size;
+  for (const auto& r : b.references) baseline_fits = baseline_fits && r.size() == l.policy->reference_dim();
+  for (const Trajectory& t : b.rollouts)
+    baseline_fits = baseline_fits && t.states.rows() == l.nominal->state_dim() &&
+                    t.inputs.rows() == l.nominal->input_dim() && t.horizon() == l.task.horizon;
+  if (!baseline_fits)
+    refuse("baseline does not match the run (" + std::to_string(l.trial.batch_size) + " references, rollouts of " +
+           std::to_string(l.task.horizon) + " steps with " + std::to_string(l.nominal->state_dim()) +
+           " states and " + std::to_string(l.nominal->input_dim()) + " inputs)");
   const auto& tr = l.learner.trust_region;
   if (!(s.trust_radius >= tr.min_radius && s.trust_radius <= tr.max_radius))
     refuse("trust_radius outside [trust_region.min_radius, trust_region.max_radius]");
