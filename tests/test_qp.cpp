@@ -207,6 +207,71 @@ TEST(Qp, FailuresReportTheirReason) {
   EXPECT_EQ(status_of(QpFailure::DependentConstraints), QpStatus::Failed);
 }
 
+// With fewer cost rows than variables (H of low rank) and most of the box active, plain PDAS
+// wanders or cycles and the exact phase then adds the bounds one at a time (2112 iterations on
+// a 1859-variable update QP with horizon 100). The box pass's projected Newton search must
+// settle these problems itself, at a fraction of the iterations.
+TEST(Qp, BoxPassSettlesLowRankProblemsWithMostBoundsActive) {
+  QpSettings without_newton;
+  without_newton.box_newton_after = without_newton.pdas_max_iter;
+  int iterations = 0, iterations_without = 0, handed_over_without = 0;
+  for (std::uint64_t seed = 0; seed < 20; ++seed) {
+    // H = VᵀV + 10⁻³·mean(diag)·I with V 8 × 80 and a gradient mostly in V's row space (as
+    // the update's g = Jᵀr): the step pushes nearly every variable to its bound.
+    Rng rng(seed, 7);
+    const int n = 80, rank = 8;
+    Matrix V(rank, n);
+    for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1.7, 1.7);
+    Vector w(rank), noise(n);
+    for (Index i = 0; i < rank; ++i) w[i] = 5 * rng.uniform(-1.7, 1.7);
+    for (Index i = 0; i < n; ++i) noise[i] = 0.5 * rng.uniform(-1.7, 1.7);
+    RandomQp p;
+    p.H = V.transpose() * V;
+    p.H.diagonal().array() += 1e-3 * p.H.diagonal().mean();
+    p.g = V.transpose() * w + noise;
+    p.lb = Vector::Constant(n, -0.1);
+    p.ub = Vector::Constant(n, 0.1);
+    const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});
+    expect_kkt(p, r, 1e-9);
+    EXPECT_TRUE(r.used_box_pass);
+    EXPECT_EQ(r.block_phase_exit, QpFailure::None) << "seed " << seed;
+    const double reference = reference_objective(p);
+    EXPECT_NEAR(r.objective, reference, 1e-8 * std::abs(reference)) << "seed " << seed;
+    iterations += r.iterations;
+    const QpResult plain = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, without_newton);
+    expect_kkt(p, plain, 1e-9);
+    iterations_without += plain.iterations;
+    handed_over_without += plain.block_phase_exit != QpFailure::None;
+  }
+  EXPECT_GT(handed_over_without, 0) << "the problems no longer exercise the globalization";
+  EXPECT_LT(3 * iterations, iterations_without);
+}
+
+// A 5-variable box QP on which PDAS returns to an active set it has tried (found by a random
+// search over SPD matrices): the repeat is detected at once, not after pdas_max_iter.
+TEST(Qp, BoxPassCycleIsCutShortAndSolvedByProjectedNewton) {
+  RandomQp p;
+  p.H.resize(5, 5);
+  p.H << 2.191609523879194, 1.1753922487075947, 2.4285426328799673, -0.7098097487896824,
+      -0.6899427326060474, 1.1753922487075947, 5.8076337487342915, 7.132179315530981,
+      -2.251148600078299, 4.763668149561329, 2.4285426328799673, 7.132179315530981,
+      11.079206442116282, -2.105369207647225, 5.047748534827374, -0.7098097487896824,
+      -2.251148600078299, -2.105369207647225, 11.045690678952685, -2.4287789320618685,
+      -0.6899427326060474, 4.763668149561329, 5.047748534827374, -2.4287789320618685,
+      5.521415884303895;
+  p.g.resize(5);
+  p.g << 2.332481979208243, -5.678971413422077, -0.15545767168867747, 0.8770670566302632,
+      3.7479626649157667;
+  p.lb = Vector::Constant(5, -1.0);
+  p.ub = Vector::Constant(5, 1.0);
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});
+  expect_kkt(p, r, 1e-12);
+  EXPECT_TRUE(r.used_box_pass);
+  EXPECT_EQ(r.block_phase_exit, QpFailure::None);
+  EXPECT_LT(r.iterations, 20);
+  EXPECT_NEAR(r.objective, reference_objective(p), 1e-9);
+}
+
 TEST(Qp, SetupAndSolveIntoAResultMatchTheOneShotSolve) {
   const RandomQp p = make_problem(4, 80, 6, 60, 1.0);
   const QpResult expected = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, QpSettings{});

@@ -180,13 +180,11 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   Vector& z = exact_z;
   const std::vector<int>* fixed = &no_fixed;
   const std::vector<Constraint>* rows = &no_rows;
-  const Vector* u = &no_multipliers;
   no_fixed.assign(static_cast<size_t>(n), 0);
   if (last.valid) {
     z = last.z;
     fixed = &last.active;
     rows = &last.rows;
-    u = &last.y;
     is_free.resize(static_cast<size_t>(n));
     free_sorted.clear();
     free_sorted.reserve(static_cast<size_t>(n));
@@ -197,7 +195,9 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
     z = z_unconstrained;
     if (chol.size() != n) chol.assign_full(L());
   }
-  DualActiveSet das(H, g, lb, ub, blocks, settings, *fixed, chol, z, *rows, *u, exact_workspace);
+  const auto u = last.valid ? last.y.head(static_cast<Index>(last.rows.size()))
+                            : no_multipliers.head(0);
+  DualActiveSet das(H, g, lb, ub, blocks, settings, *fixed, chol, z, *rows, u, exact_workspace);
   int budget = settings.max_iterations;
   const QpFailure failure = das.run(last.valid, budget, res.row_checks);
   res.iterations += settings.max_iterations - std::max(budget, 0);

@@ -28,7 +28,16 @@ struct QpSettings {
   /// Dual active-set iterations (constraint additions plus drops) per solve; ~1–3 ms each at
   /// n = 1859. An unsolved QP makes the trust region shrink and re-optimize.
   int max_iterations = 20000;
-  int pdas_max_iter = 15;          ///< iterations of the box pass (it settles in 2–8 when it does)
+  /// PDAS iterations per box pass (it settles in 2–8 on the paper's updates, in up to ~60 with
+  /// most bounds active and fewer cost rows than parameters). It stops earlier when an active
+  /// set repeats (a cycle); a pass with rows then hands over to the exact phase.
+  int pdas_max_iter = 200;
+  /// A box pass without rows that has not settled after this many PDAS iterations (or cycles)
+  /// runs projected Newton once and resumes PDAS from its active set; ≥ pdas_max_iter turns
+  /// projected Newton off (the box pass before it existed).
+  int box_newton_after = 15;
+  /// Iterations of that projected Newton search (it settles in ~10 on update QPs).
+  int box_newton_max_iter = 200;
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;
   /// Rounds of the block phase (PDAS on the bounds, rows added and dropped in groups) before
@@ -80,6 +89,7 @@ enum class QpFailure {
                             ///< multiplier can drop: the constraints are infeasible (Infeasible)
   // Block-phase exits (the exact phase then takes over; reported in QpResult::block_phase_exit).
   BoxPassNoConvergence,     ///< the box pass's active set did not settle in pdas_max_iter
+  BoxPassCycle,             ///< the box pass returned to an active set it had tried before
   DependentConstraints,     ///< a box-pass KKT system was singular (box_pass_pivot_tol)
   RowsWithoutFreeVariables, ///< working-set rows with every variable at a bound
   BlockRoundLimit,          ///< max_block_rounds rounds without a KKT point

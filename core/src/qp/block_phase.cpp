@@ -110,7 +110,8 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     last.z = z;
     last.active = active;
     last.rows = W;
-    last.y = y();
+    if (last.y.size() < m_rows) last.y.resize(std::max(m_rows, 2 * last.y.size()));
+    last.y.head(m_rows) = y();
     last.valid = true;
     // The most violated candidate joins W; when none is violated, a full check.
     const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };

@@ -17,6 +17,8 @@ struct BlockState {
   Vector z;
   std::vector<int> active;
   std::vector<Constraint> rows;
+  /// Multipliers of `rows` in the first rows.size() entries (storage that only grows, so a
+  /// changing row count does not allocate).
   Vector y;
   bool valid = false;
 };

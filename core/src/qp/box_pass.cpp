@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
 
 namespace hygipo::qp_detail {
 
@@ -13,7 +14,111 @@ void reserve(Matrix& m, Index rows, Index cols) {
 void reserve(Vector& v, Index n) {
   if (v.size() < n) v.resize(n);
 }
+/// FNV-1a over the signs σ_i ∈ {−1, 0, 1}: equal active sets give equal fingerprints; distinct
+/// ones collide with probability ~2⁻⁶⁴ (a collision only ends the pass early, never changes a
+/// returned KKT point).
+std::uint64_t fingerprint(const std::vector<int>& active) {
+  std::uint64_t h = 1469598103934665603ull;
+  for (int s : active) {
+    h ^= static_cast<std::uint64_t>(s + 1);
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+/// Armijo parameters of the projected search: sufficient-decrease fraction, step reduction
+/// and the number of reductions before the iteration gives up.
+constexpr double kArmijoFraction = 1e-4;
+constexpr double kArmijoReduction = 0.5;
+constexpr int kArmijoMaxReductions = 40;
+/// Upper bound of the ε of the ε-active set, as a fraction of the narrowest box width.
+constexpr double kActiveBandFraction = 1e-3;
 }  // namespace
+
+QpFailure projected_newton(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
+                           Vector& z, std::vector<int>& active, const QpSettings& settings,
+                           PdasContext& ctx, int& iterations) {
+  const Index n = H.rows();
+  BoxPassWorkspace& w = ctx.ws;
+  Vector &r = w.pn_r, &d = w.pn_d, &trial = w.pn_z, &hz = w.pn_hz, &dir = w.pn_dir;
+  r.resize(n); d.resize(n); trial.resize(n); hz.resize(n); dir.resize(n);
+  std::vector<char>& is_free = w.is_free;
+  std::vector<Index>& free_sorted = w.free_sorted;
+  is_free.resize(static_cast<size_t>(n));
+  free_sorted.reserve(static_cast<size_t>(n));
+  z = z.cwiseMax(lb).cwiseMin(ub);
+  const double band_max = kActiveBandFraction * (ub - lb).minCoeff();
+  const double tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
+  hz.noalias() = H * z;
+  double f = 0.5 * z.dot(hz) + g.dot(z);
+  for (int it = 0; it < settings.box_newton_max_iter; ++it) {
+    ++iterations;
+    r = hz + g;
+    // ε_k = min(ε, |z − P(z − D⁻¹r)|∞) with D = diag H: the band shrinks near a solution.
+    double measure = 0;
+    for (Index i = 0; i < n; ++i) {
+      const double projected = std::clamp(z[i] - r[i] / H(i, i), lb[i], ub[i]);
+      measure = std::max(measure, std::abs(z[i] - projected));
+    }
+    const double band = std::min(band_max, measure);
+    free_sorted.clear();
+    for (Index i = 0; i < n; ++i) {
+      const bool at_lower = z[i] <= lb[i] + band && r[i] > 0;
+      const bool at_upper = z[i] >= ub[i] - band && r[i] < 0;
+      is_free[i] = !(at_lower || at_upper);
+      if (is_free[i]) free_sorted.push_back(i);
+    }
+    if (!ctx.chol.move_to(is_free, free_sorted)) return QpFailure::ReducedNotPositiveDefinite;
+    const std::vector<Index>& F = ctx.chol.free();
+    const auto nf = static_cast<Index>(F.size());
+    // d_F = −H_FF⁻¹ r_F (Newton on the free variables), d_A = −r_A / H_AA (scaled gradient).
+    for (Index i = 0; i < n; ++i) d[i] = -r[i] / H(i, i);
+    auto rf = dir.head(nf);
+    for (Index a = 0; a < nf; ++a) rf[a] = -r[F[a]];
+    ctx.chol.solve_in_place(rf);
+    double newton_decrease = 0;  // Σ_F −r_i d_i = r_Fᵀ H_FF⁻¹ r_F ≥ 0
+    for (Index a = 0; a < nf; ++a) {
+      d[F[a]] = rf[a];
+      newton_decrease -= r[F[a]] * rf[a];
+    }
+    double alpha = 1;
+    bool accepted = false;
+    double f_trial = f;
+    for (int red = 0; red <= kArmijoMaxReductions; ++red, alpha *= kArmijoReduction) {
+      double bound_decrease = 0;  // Σ_A r_i (z_i − z_i(α))
+      for (Index i = 0; i < n; ++i) {
+        trial[i] = std::clamp(z[i] + alpha * d[i], lb[i], ub[i]);
+        if (!is_free[i]) bound_decrease += r[i] * (z[i] - trial[i]);
+      }
+      hz.noalias() = H * trial;
+      f_trial = 0.5 * trial.dot(hz) + g.dot(trial);
+      if (!std::isfinite(f_trial)) return QpFailure::NonFiniteIterate;
+      if (f - f_trial >= kArmijoFraction * (alpha * newton_decrease + bound_decrease)) {
+        accepted = true;
+        break;
+      }
+    }
+    if (!accepted) {  // no decrease at any step length: z is optimal to roundoff
+      hz.noalias() = H * z;
+      break;
+    }
+    z = trial;
+    f = f_trial;
+    // Settled at a KKT point of the box problem (to dual_tol): zero gradient on the interior
+    // variables, a gradient pointing outward at every bound.
+    bool kkt = true;
+    for (Index i = 0; i < n && kkt; ++i) {
+      const double ri = hz[i] + g[i];
+      if (z[i] <= lb[i]) kkt = ri >= -tol;
+      else if (z[i] >= ub[i]) kkt = ri <= tol;
+      else kkt = std::abs(ri) <= tol;
+    }
+    if (kkt) break;
+  }
+  if (!z.allFinite()) return QpFailure::NonFiniteIterate;
+  active.resize(static_cast<size_t>(n));
+  for (Index i = 0; i < n; ++i) active[i] = z[i] >= ub[i] ? 1 : z[i] <= lb[i] ? -1 : 0;
+  return QpFailure::None;
+}
 
 QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                const Eigen::Ref<const Matrix>& E, const Eigen::Ref<const Vector>& e, Vector& z,
@@ -46,13 +151,47 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     const auto d = llt.matrixLLT().diagonal();
     return d.minCoeff() <= pivot_tol * d.maxCoeff();
   };
-  for (int it = 0; it < settings.pdas_max_iter; ++it) {
-    ++iterations;
-    for (Index i = 0; i < n; ++i) {
-      const double trial = z[i] + c * mu[i];
-      next[i] = trial > ub[i] ? 1 : trial < lb[i] ? -1 : 0;
+  std::vector<std::uint64_t>& seen = ctx.ws.seen;
+  seen.clear();
+  if (seen.capacity() < static_cast<size_t>(settings.pdas_max_iter))
+    seen.reserve(static_cast<size_t>(settings.pdas_max_iter));
+  // Projected Newton runs at most once per call, and only when box_newton_after < pdas_max_iter.
+  bool globalized = settings.box_newton_after >= settings.pdas_max_iter;
+  // Without rows, PDAS gets box_newton_after iterations before projected Newton takes over
+  // once; then (and with rows from the start) up to pdas_max_iter in all.
+  int pdas_left = nw > 0 ? settings.pdas_max_iter
+                         : std::min(settings.box_newton_after, settings.pdas_max_iter);
+  int pdas_used = 0;
+  for (int it = 0;; ++it) {
+    bool globalize = false;
+    if (pdas_left == 0) {
+      if (nw > 0 || globalized) return QpFailure::BoxPassNoConvergence;
+      globalize = true;
+    } else {
+      ++iterations;
+      for (Index i = 0; i < n; ++i) {
+        const double trial = z[i] + c * mu[i];
+        next[i] = trial > ub[i] ? 1 : trial < lb[i] ? -1 : 0;
+      }
+      if (it > 0 && next == active) return QpFailure::None;
+      // An active set tried before (other than the last one, which means convergence) starts
+      // a cycle: PDAS would repeat it forever.
+      if (std::find(seen.begin(), seen.end(), fingerprint(next)) != seen.end()) {
+        if (nw > 0 || globalized) return QpFailure::BoxPassCycle;
+        globalize = true;
+      }
     }
-    if (it > 0 && next == active) return QpFailure::None;
+    if (globalize) {
+      globalized = true;
+      const QpFailure globalization =
+          projected_newton(H, g, lb, ub, z, next, settings, ctx, iterations);
+      if (globalization != QpFailure::None) return globalization;
+      seen.clear();
+      pdas_left = std::max(settings.pdas_max_iter - pdas_used, 1);
+    }
+    --pdas_left;
+    ++pdas_used;
+    seen.push_back(fingerprint(next));
     active = next;
     free_sorted.clear();
     fixed_idx.clear();

@@ -2,6 +2,7 @@
 // the working-set rows as equalities.
 #pragma once
 
+#include <cstdint>
 #include <vector>
 
 #include "hygipo/qp.hpp"
@@ -21,6 +22,9 @@ struct BoxPassWorkspace {
   Matrix V, S, Z, Ef; ///< range-space V = L⁻¹Nᵀ, its Gram matrix; null-space Z and E_F
   Vector rhs, lambda, shift, r2, schur_rhs;
   std::vector<int> next;
+  /// Fingerprints of the active sets already tried in this call (cycle detection).
+  std::vector<std::uint64_t> seen;
+  Vector pn_r, pn_d, pn_z, pn_hz, pn_dir;  ///< projected Newton: gradient, step, trial point, H·z
   std::vector<char> is_free;
   std::vector<Index> free_sorted, fixed_idx;
 };
@@ -44,10 +48,28 @@ struct PdasContext {
 ///  - range space: the factor of the full H, V = L⁻¹Nᵀ, λ = (VᵀV)⁻¹(N z_u − b) and
 ///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y.
 /// A fixed point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb,
-/// 0 free). Returns why it stopped short of a fixed point: the active set did not settle within
+/// 0 free). PDAS converges in finitely many steps when H is an M-matrix; for the update's dense H
+/// it usually settles in 2–20 iterations but may also cycle, so the iterations stop when an
+/// active set repeats (compared by a 64-bit fingerprint) rather than after a small fixed count.
+/// Without rows (E empty) a repeat starts projected_newton once, whose final active set PDAS
+/// then solves and checks; PDAS alone fails on most problems with H of low rank and most bounds
+/// active (fewer cost rows than parameters).
+/// Returns why it stopped short of a fixed point: the active set repeated or did not settle within
 /// pdas_max_iter, the rows cannot be met with the fixed variables (a KKT system singular by
 /// box_pass_pivot_tol, or no free variable left), H_FF not positive definite, or a non-finite
 /// iterate. `settings` supplies pdas_max_iter, pdas_dual_scale and box_pass_pivot_tol.
+/// Projected Newton (Bertsekas 1982) for the box problem alone, min ½zᵀHz + gᵀz s.t.
+/// lb ≤ z ≤ ub, as the box pass's globalization: from a feasible z it takes Newton steps on the
+/// variables not ε-active (those at a bound whose gradient points outward), scaled gradient
+/// steps on the rest, and projects each trial point on the box under an Armijo test on the
+/// objective, so every iteration decreases it. Returns with `active` the variables at a bound
+/// when an iteration leaves them unchanged and takes the full Newton step, or after
+/// pdas_max_iter iterations; the caller then solves that active set exactly. Fails when H_FF
+/// is not positive definite or an iterate is not finite.
+QpFailure projected_newton(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
+                           Vector& z, std::vector<int>& active, const QpSettings& settings,
+                           PdasContext& ctx, int& iterations);
+
 QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                const Eigen::Ref<const Matrix>& E, const Eigen::Ref<const Vector>& e, Vector& z,
                Eigen::Ref<Vector> y, std::vector<int>& active,

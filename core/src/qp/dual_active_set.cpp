@@ -88,7 +88,7 @@ void reserve_rows(Vector& v, Index size) {
 DualActiveSet::DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                              const std::vector<RowBlock>& blocks, const QpSettings& settings,
                              const std::vector<int>& fixed, SubsetCholesky& chol, Vector& z,
-                             const std::vector<Constraint>& rows, const Vector& u,
+                             const std::vector<Constraint>& rows, const Eigen::Ref<const Vector>& u,
                              DualActiveSetWorkspace& workspace)
     : H_(H), g_(g), lb_(lb), ub_(ub), blocks_(blocks), s_(settings), ws_(workspace),
       sigma_(workspace.sigma), chol_(chol), z_(z), n_(H.rows()), U_(workspace.U),

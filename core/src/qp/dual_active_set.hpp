@@ -69,7 +69,7 @@ class DualActiveSet {
   DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                 const std::vector<RowBlock>& blocks, const QpSettings& settings,
                 const std::vector<int>& fixed, SubsetCholesky& chol, Vector& z,
-                const std::vector<Constraint>& rows, const Vector& u,
+                const std::vector<Constraint>& rows, const Eigen::Ref<const Vector>& u,
                 DualActiveSetWorkspace& workspace);
 
   QpFailure run(bool z_is_minimiser, int& iterations, int& row_checks);
