@@ -173,12 +173,28 @@ void BM_ScalingUpdate(benchmark::State& state) {
   state.counters["params"] = bench.policy->num_params();
   state.counters["peak_GB"] = peak_memory_bytes() / 1e9;
 }
-BENCHMARK(BM_ScalingUpdate)
-    ->ArgsProduct({{32, 64, 128}, {4, 16}, {100, 400}})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->Iterations(1);
 
 }  // namespace
 
-BENCHMARK_MAIN();
+/// The scaling cases (up to 19 715 parameters, minutes each) run only with `--scaling`, so that
+/// a plain `hygipo_bench` stays the quick per-commit comparison of the paper's update.
+int main(int argc, char** argv) {
+  bool scaling = false;
+  int kept = 1;
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--scaling") scaling = true;
+    else argv[kept++] = argv[i];
+  }
+  argc = kept;
+  if (scaling)
+    benchmark::RegisterBenchmark("BM_ScalingUpdate", BM_ScalingUpdate)
+        ->ArgsProduct({{32, 64, 128}, {4, 16}, {100, 400}})
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime()
+        ->Iterations(1);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
