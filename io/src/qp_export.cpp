@@ -27,24 +27,31 @@ void write_npy(const std::string& path, const double* data, Index rows, Index co
   write_text_file_atomic(path, bytes);
 }
 
+StackedRows stack_rows(const std::vector<RowBlock>& blocks, Index k) {
+  Index r = 0;
+  for (const auto& b : blocks)
+    if (b.rows) r += b.rows->rows();
+  StackedRows out{Matrix(r, k), Vector(r), Vector(r)};
+  Index at = 0;
+  for (const auto& b : blocks) {
+    if (!b.rows) continue;
+    const Index n = b.rows->rows();
+    out.C.middleRows(at, n) = *b.rows;
+    out.lo.segment(at, n) = b.lo;
+    out.hi.segment(at, n) = b.hi;
+    at += n;
+  }
+  return out;
+}
+
 void write_qp_snapshot(const std::string& dir, const QpSnapshot& s, nlohmann::json meta) {
   namespace fs = std::filesystem;
   fs::create_directories(dir);
   const Index k = s.gradient.size();
-  Index r = 0;
-  for (const auto& b : s.rows)
-    if (b.rows) r += b.rows->rows();
-  Matrix C(r, k);
-  Vector lo(r), hi(r);
-  Index at = 0;
-  for (const auto& b : s.rows) {
-    if (!b.rows) continue;
-    const Index n = b.rows->rows();
-    C.middleRows(at, n) = *b.rows;
-    lo.segment(at, n) = b.lo;
-    hi.segment(at, n) = b.hi;
-    at += n;
-  }
+  const StackedRows stacked = stack_rows(s.rows, k);
+  const Matrix& C = stacked.C;
+  const Vector &lo = stacked.lo, &hi = stacked.hi;
+  const Index r = C.rows();
   const fs::path d(dir);
   write_npy((d / "P.npy").string(), s.hessian.data(), k, k, false);
   write_npy((d / "q.npy").string(), s.gradient.data(), k, 1, true);

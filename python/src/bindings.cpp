@@ -13,6 +13,7 @@
 #include "hygipo/blas.hpp"
 #include "hygipo/experiment.hpp"
 #include "hygipo/learner.hpp"
+#include "hygipo/qp_export.hpp"
 #include "hygipo/model_system.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
 
@@ -166,25 +167,15 @@ class Simulator {
     py::dict qp;
     learner.set_qp_observer([&](const QpSnapshot& q) {
       if (q.attempt != 0) return;
-      Index rows = 0;
-      for (const RowBlock& blk : q.rows) rows += blk.rows->rows();
-      RowMatrix C(rows, q.hessian.cols());
-      Vector lo(rows), hi(rows);
-      Index r = 0;
-      for (const RowBlock& blk : q.rows) {
-        C.middleRows(r, blk.rows->rows()) = *blk.rows;
-        lo.segment(r, blk.rows->rows()) = blk.lo;
-        hi.segment(r, blk.rows->rows()) = blk.hi;
-        r += blk.rows->rows();
-      }
+      io::StackedRows stacked = io::stack_rows(q.rows, q.hessian.cols());
       Matrix H = q.hessian.selfadjointView<Eigen::Lower>();
       qp["H"] = H;
       qp["g"] = q.gradient;
       qp["lower"] = q.lower;
       qp["upper"] = q.upper;
-      qp["C"] = C;
-      qp["lo"] = lo;
-      qp["hi"] = hi;
+      qp["C"] = std::move(stacked.C);
+      qp["lo"] = std::move(stacked.lo);
+      qp["hi"] = std::move(stacked.hi);
       qp["z"] = q.result.z;
       qp["objective"] = q.result.objective;
       qp["status"] = to_string(q.result.status);

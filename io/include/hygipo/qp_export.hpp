@@ -16,6 +16,14 @@ namespace hygipo::io {
 /// NumPy .npy file (format 1.0, little-endian float64) of a column-major rows×cols matrix.
 void write_npy(const std::string& path, const double* data, Index rows, Index cols, bool vector);
 
+/// The row blocks of an update QP as one matrix: C = [C_1; C_2; …] (r × k) with its bounds, in
+/// block order (blocks without a matrix are skipped).
+struct StackedRows {
+  Matrix C;
+  Vector lo, hi;
+};
+StackedRows stack_rows(const std::vector<RowBlock>& blocks, Index k);
+
 /// Writes the QP of `s` into the new directory `dir` (created; files written atomically).
 void write_qp_snapshot(const std::string& dir, const QpSnapshot& s, nlohmann::json meta);
 
