@@ -141,7 +141,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     // Rows of J_b = √w ⊙ M_θ rows and r_b = √w ⊙ (x_meas + M_x0 x̂0 − x_ref), weight w = Q for
     // t < N and P for t = N.
     ws.cost_residual.resize(N * nc);
-    ws.weighted_cost_rows.resize(L.cost_theta.rows(), L.cost_theta.cols());
+    ws.cost_row_weight.resize(N * nc);
     ws.cost_shift.noalias() = L.cost_x0 * ws.dx0;
     for (Index t = 1; t <= N; ++t)
       for (Index c = 0; c < nc; ++c) {
@@ -150,8 +150,10 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
         const double sw = std::sqrt(w);
         const Index row = (t - 1) * nc + c;
         ws.cost_residual[row] = sw * (tr.states(i, t) + ws.cost_shift[row] - tr.reference[i]);
-        ws.weighted_cost_rows.row(row) = L.cost_theta.row(row) * sw;
+        ws.cost_row_weight[row] = sw;
       }
+    // Scaled column by column (contiguous in the column-major matrix), not row by row.
+    ws.weighted_cost_rows.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
     // The t = 0 term of (12) is constant in θ̂.
     q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
              ws.cost_residual.squaredNorm()) /

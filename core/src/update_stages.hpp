@@ -47,6 +47,7 @@ struct UpdateWorkspace {
   // Quadratic model building (one rollout at a time).
   Matrix weighted_cost_rows;  ///< √w ⊙ M_θ cost rows of one rollout: (N·|cost|) × k
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
+  Vector cost_row_weight;     ///< √w per cost row: N·|cost|
   Vector cost_shift, constraint_shift, input_shift;
   Vector dx0;
   QuadraticModel quadratic;
