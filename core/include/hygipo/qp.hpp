@@ -8,7 +8,8 @@
 //    time (dropping constraints whose multipliers would turn negative), so its cost grows with
 //    the number of *active* constraints — a few dozen of the ~10⁴ rows — not with the rows;
 //  - when much of the box is active (early updates), a primal-dual active-set pass on the box
-//    alone first fixes those variables and the dual method runs on the remaining ones; fixed
+//    alone (globalized by one projected Newton search when it cycles or does not settle)
+//    first fixes those variables and the dual method runs on the remaining ones; fixed
 //    variables whose multipliers have the wrong sign at the end are freed and the reduced
 //    problem re-solved, so the result is a KKT point of the full problem;
 //  - rows are checked against z with one matrix product per block only when the candidate rows
