@@ -203,6 +203,7 @@ TEST(Qp, FailuresReportTheirReason) {
   EXPECT_EQ(handed_over.failure, QpFailure::None);
 
   EXPECT_EQ(to_string(QpFailure::IterationLimit), "iteration_limit");
+  EXPECT_EQ(to_string(QpFailure::BoxPassCycle), "box_pass_cycle");
   EXPECT_EQ(status_of(QpFailure::InfeasibleConstraints), QpStatus::Infeasible);
   EXPECT_EQ(status_of(QpFailure::DependentConstraints), QpStatus::Failed);
 }

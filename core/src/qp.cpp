@@ -41,6 +41,7 @@ std::string to_string(QpFailure f) {
     case QpFailure::IterationLimit: return "iteration_limit";
     case QpFailure::InfeasibleConstraints: return "infeasible_constraints";
     case QpFailure::BoxPassNoConvergence: return "box_pass_no_convergence";
+    case QpFailure::BoxPassCycle: return "box_pass_cycle";
     case QpFailure::DependentConstraints: return "dependent_constraints";
     case QpFailure::RowsWithoutFreeVariables: return "rows_without_free_variables";
     case QpFailure::BlockRoundLimit: return "block_round_limit";
