@@ -25,6 +25,14 @@ bool cholesky_lower_in_place(Matrix& A) {
   return info == 0;
 }
 
+void syrk_columns_lower_add(const Matrix& Y, Index cols, double alpha, Matrix& C) {
+  const int n = static_cast<int>(Y.rows()), k = static_cast<int>(cols);
+  const int lda = static_cast<int>(Y.outerStride()), ldc = static_cast<int>(C.outerStride());
+  const double beta = 1.0;
+  if (n == 0 || k == 0) return;
+  dsyrk_("L", "N", &n, &k, &alpha, Y.data(), &lda, &beta, C.data(), &ldc);
+}
+
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
   const int n = static_cast<int>(A.cols()), k = static_cast<int>(A.rows());
   const int lda = static_cast<int>(A.outerStride()), ldc = static_cast<int>(C.outerStride());

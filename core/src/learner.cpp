@@ -5,6 +5,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include "hygipo/blas.hpp"
 #include "hygipo/settings_fields.hpp"
 #include "update_stages.hpp"
 
@@ -80,8 +81,12 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
   rec.qp_build_seconds = seconds_since(t0);
 
   // H is factored once; every radius tried below reuses the factor.
+  const bool low_rank = ws.quadratic.low_rank;
   t0 = Clock::now();
-  ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
+  if (low_rank)
+    ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g);
+  else
+    ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
   const double setup_seconds = seconds_since(t0);
   rec.qp_solve_seconds += setup_seconds;
   rec.measured_cost = ws.quadratic.c0;
@@ -104,10 +109,21 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     t0 = Clock::now();
     ws.lb.setConstant(-a.radius);
     ws.ub.setConstant(a.radius);
-    ws.qp.solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp, ws.qp_result);
+    if (low_rank)
+      ws.low_rank_qp.solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp, ws.qp_result);
+    else
+      ws.qp.solve(ws.lb, ws.ub, ws.quadratic.blocks, problem_.settings.qp, ws.qp_result);
     const QpResult& qr = ws.qp_result;
     const double solve_seconds = seconds_since(t0);
     rec.qp_solve_seconds += solve_seconds;
+    if (qp_observer_ && low_rank && attempt == 0) {
+      // The observer sees the dense Hessian D + AᵀA (formed only for it).
+      const Index k = ws.quadratic.g.size();
+      ws.qp_hessian.setZero(k, k);
+      syrk_lower_add(ws.quadratic.rows, 1.0, ws.qp_hessian, problem_.settings.threads);
+      ws.qp_hessian.triangularView<Eigen::StrictlyUpper>() = ws.qp_hessian.transpose();
+      ws.qp_hessian.diagonal() += ws.damping;
+    }
     if (qp_observer_)
       qp_observer_(QpSnapshot{ws.qp_hessian, ws.quadratic.g, ws.quadratic.blocks, ws.lb, ws.ub, qr,
                               setup_seconds, solve_seconds, attempt});
@@ -117,7 +133,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     a.qp_active_bounds = qr.active_bounds;
     a.outcome = AttemptOutcome::QpUnsolved;
     if (qr.status == QpStatus::Solved) {
-      a.predicted_cost = ws.quadratic.value(qr.z, ws.Hz);
+      a.predicted_cost = ws.quadratic.value(qr.z, ws.Hz, ws.Az);
       const double predicted_decrease = rec.measured_cost - a.predicted_cost;
       if (!(predicted_decrease > 0)) {
         a.outcome = AttemptOutcome::NoPredictedDecrease;

@@ -45,6 +45,7 @@ std::string to_string(QpFailure f) {
     case QpFailure::DependentConstraints: return "dependent_constraints";
     case QpFailure::RowsWithoutFreeVariables: return "rows_without_free_variables";
     case QpFailure::BlockRoundLimit: return "block_round_limit";
+    case QpFailure::DualLineSearch: return "dual_line_search";
   }
   return "unknown";
 }

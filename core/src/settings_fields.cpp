@@ -69,6 +69,8 @@ const SettingTable<QpSettings>& qp_fields() {
        +[](S& s) -> int& { return s.box_newton_after; }, Range{1, 1e5}},
       {"box_newton_max_iter", "", "iterations of the box pass's projected Newton search",
        +[](S& s) -> int& { return s.box_newton_max_iter; }, Range{1, 1e5}},
+      {"low_rank_max_newton", "", "dual Newton iterations per working-row round of the low-rank form",
+       +[](S& s) -> int& { return s.low_rank_max_newton; }, Range{1, 1e5}},
       {"pdas_dual_scale", "", "c = scale / mean(diag H) in the box pass's activity test",
        +[](S& s) -> double& { return s.pdas_dual_scale; }, Range{0.0, 1e15, true, false}},
       {"box_pass_fraction", "", "run the block phase first when more of the unconstrained minimiser is outside the box",
@@ -98,6 +100,8 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> bool& { return s.start_correction; }},
       {"output_regularization", "", "μ of the function-space damping (0: off)",
        +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
+      {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters/4)",
+       +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
   };
   return t;
 }

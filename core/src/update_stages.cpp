@@ -26,6 +26,14 @@ PolicyScratch make_scratch(const Policy& policy) {
   return s;
 }
 
+/// Function-space damping pairs: a measured state every output_pair_stride steps of every
+/// rollout (output_jacobians), S = output_pairs of them per batch.
+int output_pair_stride(const UpdateProblem& p) { return std::max(1, p.task.horizon / 10); }
+Index output_pairs(const UpdateProblem& p, Index batch_size) {
+  const int stride = output_pair_stride(p);
+  return batch_size * ((p.task.horizon + stride - 1) / stride);
+}
+
 /// The start state the update predicts a rollout from (LearnerSettings::start_correction).
 void rollout_start(const UpdateProblem& p, const Trajectory& tr, Vector& start) {
   if (p.settings.start_correction)
@@ -57,15 +65,26 @@ void relaxed_row_block(const Matrix& rows, const Matrix& measured, Index first, 
 
 }  // namespace
 
-double QuadraticModel::value(const Vector& z, Vector& Hz) const {
+double QuadraticModel::value(const Vector& z, Vector& Hz, Vector& Az) const {
+  if (low_rank) {
+    Az.noalias() = rows.topRows(cost_rows) * z;
+    return c0 + 0.5 * Az.squaredNorm() + g.dot(z);
+  }
   Hz.noalias() = H * z;
   return c0 + 0.5 * z.dot(Hz) + g.dot(z);
 }
 
-UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
-    : qp(p.policy->num_params()) {
+bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
+  if (qp_form == "low_rank") return true;
+  if (qp_form == "dense") return false;
+  // Dense: a k × k SYRK over the rows and a k³/3 factorization per update. Low-rank: per dual
+  // Newton iteration an (m × m) factorization and products with A. Measured crossover
+  // (docs/benchmarks.md, "Session 9"): the low-rank form wins from about 4 parameters per row.
+  return 4 * cost_rows <= k;
+}
+
+UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size) {
   const int k = p.policy->num_params();
-  quadratic.H.setZero(k, k);
   quadratic.g.setZero(k);
   lb.resize(k);
   ub.resize(k);
@@ -126,7 +145,19 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const auto& ci = rows.constraint_inputs;
   const auto ng = static_cast<Index>(cs.size()), ni = static_cast<Index>(ci.size());
   QuadraticModel& q = ws.quadratic;
-  q.H.setZero();
+  const Index k = p.policy->num_params();
+  const Index cost_rows = static_cast<Index>(B) * N * nc;
+  const Index damping_rows =
+      p.settings.output_regularization > 0 ? output_pairs(p, B) * p.policy->output_dim() : 0;
+  q.low_rank = use_low_rank_form(p.settings.qp_form, cost_rows + damping_rows, k);
+  if (q.low_rank) {
+    q.cost_rows = cost_rows;
+    if (q.rows.rows() != cost_rows + damping_rows || q.rows.cols() != k)
+      q.rows.resize(cost_rows + damping_rows, k);
+  } else {
+    if (q.H.rows() != k) q.H.resize(k, k);
+    q.H.setZero();
+  }
   q.g.setZero();
   q.c0 = 0;
   q.blocks.resize(static_cast<size_t>(B) * ((ng > 0) + (ni > 0)));
@@ -158,7 +189,10 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
              ws.cost_residual.squaredNorm()) /
             B;
-    syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
+    if (q.low_rank)
+      q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * ws.weighted_cost_rows;
+    else
+      syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
     q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
 
     // State rows (x_1 … x_N) and input rows (u_0 … u_{N−1}).
@@ -173,22 +207,22 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
                         task.input_upper, q.blocks[block++]);
     }
   }
-  q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
+  if (!q.low_rank) q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
 }
 
 namespace {
-/// G = (1/S) Σ_j J_jᵀJ_j, J_j = ∂h/∂θ at S pairs (x_j, r_j): measured states every `stride`
-/// steps of every rollout (rollout-major), each paired with the next reference of the list
-/// [regularization references, the batch's references] in turn.
-void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
-                   const Vector& theta, UpdateWorkspace& ws) {
+/// J_j = ∂h/∂θ at S pairs (x_j, r_j), stacked into ws.output_jacobians: measured states every
+/// `stride` steps of every rollout (rollout-major), each paired with the next reference of the
+/// list [regularization references, the batch's references] in turn. Returns S.
+Index output_jacobians(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                       const Vector& theta, UpdateWorkspace& ws) {
   const Policy& policy = *p.policy;
   const auto B = static_cast<Index>(batch.size());
   const auto R0 = static_cast<Index>(p.regularization_references.size());
   const Index R = R0 + B;
-  const int N = p.task.horizon, stride = std::max(1, N / 10);
+  const int N = p.task.horizon, stride = output_pair_stride(p);
   const Index per_rollout = (N + stride - 1) / stride;
-  const Index S = B * per_rollout;
+  const Index S = output_pairs(p, B);
   const int m = policy.output_dim(), k = policy.num_params();
   ws.output_jacobians.resize(m * S, k);
   const int threads = p.settings.threads;
@@ -205,6 +239,14 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
       ws.output_jacobians.middleRows(m * j, m) = s.du_dtheta;
     }
   });
+  return S;
+}
+
+/// G = (1/S) Σ_j J_jᵀJ_j over the pairs of output_jacobians.
+void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                   const Vector& theta, UpdateWorkspace& ws) {
+  const Index S = output_jacobians(p, batch, theta, ws);
+  const int k = p.policy->num_params(), threads = p.settings.threads;
   ws.output_metric.setZero(k, k);
   syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric, threads);
   ws.output_metric.triangularView<Eigen::StrictlyUpper>() = ws.output_metric.transpose();
@@ -213,6 +255,22 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
 
 void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
                  const Vector& theta, UpdateWorkspace& ws) {
+  QuadraticModel& q = ws.quadratic;
+  if (q.low_rank) {
+    // The same damping as below, kept in factored form: mean(diag AᵀA) = |A|²_F / k, and
+    // μ·s·G = RᵀR with R = √(μ·s/S)·[J_1; …; J_S] appended to the rows of A.
+    const Index k = q.g.size();
+    const double curvature = q.rows.topRows(q.cost_rows).squaredNorm() / static_cast<double>(k);
+    if (p.settings.output_regularization > 0) {
+      const Index S = output_jacobians(p, batch, theta, ws);
+      const double g_scale = ws.output_jacobians.squaredNorm() / (static_cast<double>(S) * k);
+      const double weight = g_scale > 0 ? p.settings.output_regularization * curvature / g_scale : 0.0;
+      q.rows.bottomRows(q.rows.rows() - q.cost_rows) =
+          std::sqrt(weight / static_cast<double>(S)) * ws.output_jacobians;
+    }
+    ws.damping.setConstant(k, p.settings.step_regularization * curvature);
+    return;
+  }
   Matrix& H = ws.qp_hessian;
   H = ws.quadratic.H;
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank

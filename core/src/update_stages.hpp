@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "hygipo/learner.hpp"
+#include "hygipo/qp_low_rank.hpp"
 
 namespace hygipo::detail {
 
@@ -19,14 +20,24 @@ struct PolicyScratch {
 
 /// The quadratic model q(θ̂) = c0 + ½θ̂ᵀHθ̂ + gᵀθ̂ of the batch's mean predicted cost (12),
 /// built at the batch's θ, and the row constraints lo ≤ C θ̂ ≤ hi on the predictions.
+/// Dense form: H (k × k). Low-rank form: H = AᵀA with A = the first `cost_rows` rows of
+/// `rows` (√(2/B)·√w ⊙ M_θ, stacked over the batch); H is then never formed.
 struct QuadraticModel {
-  Matrix H;  ///< k × k, full (both triangles)
+  bool low_rank = false;
+  Matrix H;     ///< dense form: k × k, full (both triangles); allocated at the first dense update
+  Matrix rows;  ///< low-rank form: the cost rows, then the function-space damping rows
+  Index cost_rows = 0;
   Vector g;
   double c0 = 0;
   std::vector<RowBlock> blocks;  ///< rows point into UpdateWorkspace::lifted (read only)
   int used_blocks = 0;           ///< blocks[0 .. used_blocks) belong to the current batch
-  double value(const Vector& z, Vector& Hz) const;
+  /// q(z); Hz (k) and Az (cost_rows) are scratch.
+  double value(const Vector& z, Vector& Hz, Vector& Az) const;
 };
+
+/// Whether an update whose cost has `cost_rows` rows (damping rows included) on k parameters
+/// uses the low-rank form (LearnerSettings::qp_form; "auto": docs/algorithm.md, "Low-rank form").
+bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k);
 
 struct UpdateWorkspace {
   UpdateWorkspace(const UpdateProblem& problem, int max_batch_size);
@@ -57,9 +68,12 @@ struct UpdateWorkspace {
   std::vector<PolicyScratch> thread_scratch;  ///< one per OpenMP thread
   // QP and step.
   QpSolver qp;  ///< set up once per update with qp_hessian and quadratic.g (borrowed)
+  LowRankQpSolver low_rank_qp;  ///< low-rank form: set up with quadratic.rows, damping, g
   QpResult qp_result;
-  Matrix qp_hessian;  ///< H + damping: the QP's Hessian (quadratic.H stays the undamped model)
-  Vector lb, ub, theta_trial, step, Hz;
+  Matrix qp_hessian;  ///< H + damping: the QP's Hessian (quadratic.H stays the undamped model);
+                      ///< in the low-rank form formed only for a QP observer
+  Vector damping;     ///< low-rank form: the diagonal D of the QP's Hessian D + AᵀA
+  Vector lb, ub, theta_trial, step, Hz, Az;
 };
 
 /// Linearizes f_A and h along every rollout and fills the lifted matrices and the residuals.

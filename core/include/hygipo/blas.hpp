@@ -14,6 +14,9 @@ inline constexpr int kSyrkPanel = 256;
 /// panel by panel (dsyrk on the diagonal block, dgemm below it), the panels spread over
 /// `threads` OpenMP threads; bitwise the same result for every `threads`.
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
+/// Lower triangle of C += alpha · Y₁Y₁ᵀ with Y₁ the first `cols` columns of Y (one
+/// single-threaded dsyrk).
+void syrk_columns_lower_add(const Matrix& Y, Index cols, double alpha, Matrix& C);
 /// A = LLᵀ in place (LAPACK dpotrf): on success the lower triangle of A holds L, the strict
 /// upper triangle is left as it was. False when A is not square or not (numerically) positive
 /// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into

@@ -16,6 +16,7 @@
 
 #include <functional>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "hygipo/lifted.hpp"
@@ -40,6 +41,11 @@ struct LearnerSettings {
   /// with references r_j spread over the reference domain (and the batch's own). With few
   /// training references it keeps the policy from changing where no rollout was flown. 0: off.
   double output_regularization = 0.0;
+  /// How the QP's Hessian is held: "dense" (H formed and factored, k × k), "low_rank"
+  /// (H = D + AᵀA kept as its rows, solved in the rows' space; hygipo/qp_low_rank.hpp) or
+  /// "auto" (low-rank when the cost and damping rows number at most a quarter of the
+  /// parameters; docs/algorithm.md, "Low-rank form").
+  std::string qp_form = "auto";
   int threads = 1;  ///< OpenMP threads of the update's parallel loops
   /// Throws SettingError naming the field (nested fields as "trust_region.min_radius").
   void validate() const;

@@ -39,6 +39,9 @@ struct QpSettings {
   int box_newton_after = 15;
   /// Iterations of that projected Newton search (it settles in ~10 on update QPs).
   int box_newton_max_iter = 200;
+  /// Newton iterations per working-row round of the low-rank form (hygipo/qp_low_rank.hpp);
+  /// it converges in ~5–30 on update QPs.
+  int low_rank_max_newton = 200;
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;
   /// Rounds of the block phase (PDAS on the bounds, rows added and dropped in groups) before
@@ -94,6 +97,8 @@ enum class QpFailure {
   DependentConstraints,     ///< a box-pass KKT system was singular (box_pass_pivot_tol)
   RowsWithoutFreeVariables, ///< working-set rows with every variable at a bound
   BlockRoundLimit,          ///< max_block_rounds rounds without a KKT point
+  // Low-rank form only (hygipo/qp_low_rank.hpp).
+  DualLineSearch,           ///< no step along the dual Newton direction increased φ (Failed)
 };
 std::string to_string(QpFailure f);
 /// The status a solve ending for reason f reports.

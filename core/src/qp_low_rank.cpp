@@ -1,0 +1,400 @@
+// The low-rank QP form: semismooth Newton on the dual in the cost rows' space, rows by a working
+// set (hygipo/qp_low_rank.hpp; docs/algorithm.md, "Low-rank form").
+#include "hygipo/qp_low_rank.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <cstdio>
+#include <cstdlib>
+#include <stdexcept>
+
+#include "hygipo/blas.hpp"
+#include "qp/row_candidates.hpp"
+
+namespace hygipo {
+
+using qp_detail::Constraint;
+using qp_detail::RowCandidates;
+
+namespace {
+/// Columns of A gathered per dsyrk when A_F D_F⁻¹ A_Fᵀ is updated (bounds the gather buffer).
+constexpr Index kGatherColumns = 256;
+/// Armijo sufficient-increase fraction and the number of step halvings tried.
+constexpr double kArmijoFraction = 1e-4;
+constexpr int kMaxHalvings = 50;
+/// Relative roundoff of φ's evaluation (a sum over the n coordinates and the m rows).
+constexpr double kPhiRoundoff = 1e-13;
+/// The κ block of the Newton matrix, C_W,F D_F⁻¹ C_W,Fᵀ, is singular when a working row has no
+/// free variable; it is shifted by this fraction of the matrix's largest diagonal entry.
+constexpr double kRowBlockShift = 1e-10;
+/// Violated rows added to the working set per round (the most violated first).
+constexpr int kRowsPerRound = 8;
+/// A row's multiplier counts as at 0 (held there) within this fraction of max(1, |κ|∞).
+constexpr double kActiveFraction = 1e-3;
+/// Working rows are met to this fraction of row_violation_tol (the δ shift of the κ block
+/// makes the last digits converge only linearly).
+constexpr double kRowAccuracy = 1e-2;
+
+}  // namespace
+
+/// A working row held as the equality C_r z = t (t its violated bound), with its multiplier.
+struct WorkingRow {
+  Constraint c;
+  double target;
+};
+
+struct LowRankQpSolver::Impl {
+  const Matrix* A = nullptr;
+  const Vector* d = nullptr;
+  const Vector* g = nullptr;
+  bool finite = false, positive = false;
+  Index m = 0, n = 0;
+  // Dual iterate (kept across solves of one setup: the warm start).
+  Vector nu;
+  std::vector<WorkingRow> working;
+  Vector kappa;
+  RowMatrix Cw;  ///< the working rows, |W| × n (capacity grows)
+  // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`.
+  Matrix gram;
+  std::vector<char> gram_free, is_free;
+  bool gram_valid = false;
+  Index gram_updates = 0;  ///< columns added/removed since the last rebuild
+  Matrix gather;
+  // Newton iteration buffers.
+  Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d, scaled_free;
+  Matrix K, CwT_scaled, A_CwT;
+  Vector nu_trial, kappa_trial;
+  std::vector<Index> moving;  ///< working rows whose κ takes the Newton step
+  RowCandidates candidates;
+
+  Index w() const { return static_cast<Index>(working.size()); }
+
+  /// z(ν, κ) = clip(s ⊘ d) with s = −(g + Aᵀν + C_Wᵀκ); returns φ's box part Σ ½dz² − sz.
+  double inner(const Vector& s_in, const Vector& lb, const Vector& ub, Vector& z_out) const {
+    const Vector& dv = *d;
+    double value = 0;
+    for (Index i = 0; i < n; ++i) {
+      const double zi = std::clamp(s_in[i] / dv[i], lb[i], ub[i]);
+      z_out[i] = zi;
+      value += 0.5 * dv[i] * zi * zi - s_in[i] * zi;
+    }
+    return value;
+  }
+
+  void compute_s(const Vector& nu_in, const Vector& kappa_in, Vector& s_out) const {
+    s_out.noalias() = -(A->transpose() * nu_in);
+    s_out -= *g;
+    if (w() > 0) s_out.noalias() -= Cw.topRows(w()).transpose() * kappa_in;
+  }
+
+  double phi(const Vector& nu_in, const Vector& kappa_in, double box_part) const {
+    double v = -0.5 * nu_in.squaredNorm() + box_part;
+    for (Index r = 0; r < w(); ++r) v -= kappa_in[r] * working[r].target;
+    return v;
+  }
+
+  /// Adds sign · Σ_{j∈cols} A_j A_jᵀ / d_j to the lower triangle of `gram`.
+  void gram_add(const std::vector<Index>& cols, double sign) {
+    for (size_t c0 = 0; c0 < cols.size(); c0 += kGatherColumns) {
+      const auto width = static_cast<Index>(std::min<size_t>(kGatherColumns, cols.size() - c0));
+      for (Index c = 0; c < width; ++c) {
+        const Index j = cols[c0 + c];
+        gather.col(c) = A->col(j) * std::sqrt(inv_d[j]);
+      }
+      syrk_columns_lower_add(gather, width, sign, gram);
+    }
+  }
+
+  /// Brings `gram` to the free mask `is_free`: by the columns that changed, or rebuilt.
+  void update_gram() {
+    std::vector<Index> added, removed, all_free;
+    for (Index j = 0; j < n; ++j) {
+      if (is_free[j]) all_free.push_back(j);
+      if (gram_valid && is_free[j] != gram_free[j]) (is_free[j] ? added : removed).push_back(j);
+    }
+    const auto changed = static_cast<Index>(added.size() + removed.size());
+    // Rebuild when that touches fewer columns, and before subtractions have piled up more than
+    // one rebuild's worth of roundoff.
+    if (!gram_valid || changed >= static_cast<Index>(all_free.size()) ||
+        gram_updates + changed > n) {
+      gram.setZero();
+      gram_add(all_free, 1.0);
+      gram_updates = 0;
+    } else {
+      gram_add(added, 1.0);
+      gram_add(removed, -1.0);
+      gram_updates += changed;
+    }
+    gram_free = is_free;
+    gram_valid = true;
+  }
+
+  /// Maximizes φ over ν and the sign-constrained κ (σ_r κ_r ≥ 0: a row at its upper bound
+  /// pushes down, at its lower bound up) for the current working rows, by projected Newton
+  /// (Bertsekas 1982) in κ: multipliers at 0 whose gradient points out are held there, the
+  /// others and ν take the Newton step, and the line search projects κ back. z holds the
+  /// primal point after. The primal is feasible (z = 0), so φ is bounded above.
+  QpFailure maximize(const Vector& lb, const Vector& ub, const QpSettings& settings,
+                     int& iterations) {
+    grad.resize(m + w());
+    const Vector& dv = *d;
+    for (int it = 0;; ++it) {
+      compute_s(nu, kappa, s);
+      const double box_part = inner(s, lb, ub, z);
+      const double phi0 = phi(nu, kappa, box_part);
+      if (!std::isfinite(phi0) || !z.allFinite()) return QpFailure::NonFiniteIterate;
+      Az.noalias() = (*A) * z;
+      grad.head(m) = Az - nu;
+      double target_scale = 1.0, kappa_gap = 0;
+      for (Index r = 0; r < w(); ++r) {
+        const WorkingRow& row = working[static_cast<size_t>(r)];
+        const double sigma = row.c.sign;
+        grad[m + r] = Cw.row(r).dot(z) - row.target;
+        target_scale = std::max(target_scale, std::abs(row.target));
+        // Projected gradient |κ_r − P(κ_r + ∇_r)|, P onto σκ ≥ 0.
+        const double moved = sigma * std::max(0.0, sigma * (kappa[r] + grad[m + r]));
+        kappa_gap = std::max(kappa_gap, std::abs(moved - kappa[r]));
+      }
+      const double nu_scale =
+          std::max({1.0, nu.lpNorm<Eigen::Infinity>(), Az.lpNorm<Eigen::Infinity>()});
+      const bool converged =
+          grad.head(m).lpNorm<Eigen::Infinity>() <= settings.dual_tol * nu_scale &&
+          kappa_gap <= std::max(settings.dual_tol * target_scale,
+                                kRowAccuracy * settings.row_violation_tol);
+      if (std::getenv("LR_DEBUG"))
+        std::fprintf(stderr, "it %d w %ld phi %.12g |gnu| %.3g |gk| %.3g free %ld\n", it,
+                     (long)w(), phi0, grad.head(m).lpNorm<Eigen::Infinity>(), kappa_gap,
+                     (long)std::count(is_free.begin(), is_free.end(), 1));
+      if (converged) return QpFailure::None;
+      if (it >= settings.low_rank_max_newton || iterations >= settings.max_iterations)
+        return QpFailure::IterationLimit;
+      ++iterations;
+
+      // κ_r held at 0 when within ε of it with the gradient pointing out (ε-active set).
+      const double kappa_max = kappa.size() ? kappa.lpNorm<Eigen::Infinity>() : 0.0;
+      const double eps = std::min(kActiveFraction * std::max(1.0, kappa_max), kappa_gap);
+      moving.clear();
+      for (Index r = 0; r < w(); ++r) {
+        const double sigma = working[static_cast<size_t>(r)].c.sign;
+        if (!(sigma * kappa[r] <= eps && sigma * grad[m + r] <= 0)) moving.push_back(r);
+      }
+      const auto wm = static_cast<Index>(moving.size());
+      const Index q = m + wm;
+      // Newton matrix K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving].
+      for (Index j = 0; j < n; ++j) is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
+      update_gram();
+      K.resize(q, q);
+      K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
+      K.topLeftCorner(m, m).diagonal().array() += 1.0;
+      if (wm > 0) {
+        for (Index j = 0; j < n; ++j) scaled_free[j] = is_free[j] ? inv_d[j] : 0.0;
+        CwT_scaled.resize(n, wm);
+        for (Index c = 0; c < wm; ++c)
+          CwT_scaled.col(c) =
+              scaled_free.cwiseProduct(Cw.row(moving[static_cast<size_t>(c)]).transpose());
+        A_CwT.resize(m, wm);
+        A_CwT.noalias() = (*A) * CwT_scaled;
+        K.bottomLeftCorner(wm, m) = A_CwT.transpose();
+        for (Index c = 0; c < wm; ++c)
+          for (Index c2 = 0; c2 <= c; ++c2)
+            K(m + c, m + c2) = Cw.row(moving[static_cast<size_t>(c)]).dot(CwT_scaled.col(c2));
+        const double shift = kRowBlockShift * std::max(1.0, K.diagonal().maxCoeff());
+        K.bottomRightCorner(wm, wm).diagonal().array() += shift;
+      }
+      if (!cholesky_lower_in_place(K)) return QpFailure::ReducedNotPositiveDefinite;
+      step.resize(q);
+      step.head(m) = grad.head(m);
+      for (Index c = 0; c < wm; ++c) step[m + c] = grad[m + moving[static_cast<size_t>(c)]];
+      K.triangularView<Eigen::Lower>().solveInPlace(step);
+      K.triangularView<Eigen::Lower>().transpose().solveInPlace(step);
+      if (!step.allFinite()) return QpFailure::NonFiniteIterate;
+
+      // Armijo search along the projected arc y(α) = P(y + αΔ); s moves with (ν, κ).
+      dir_s.noalias() = -(A->transpose() * step.head(m));
+      double alpha = 1.0;
+      bool accepted = false;
+      for (int h = 0; h <= kMaxHalvings; ++h, alpha *= 0.5) {
+        nu_trial = nu + alpha * step.head(m);
+        // Multipliers held near 0 move towards it along the segment (1 − α)κ_r.
+        kappa_trial = (1.0 - alpha) * kappa;
+        for (Index c = 0; c < wm; ++c) {
+          const Index r = moving[static_cast<size_t>(c)];
+          const double sigma = working[static_cast<size_t>(r)].c.sign;
+          kappa_trial[r] = sigma * std::max(0.0, sigma * (kappa[r] + alpha * step[m + c]));
+        }
+        s_trial = s + alpha * dir_s;
+        if (w() > 0) s_trial.noalias() -= Cw.topRows(w()).transpose() * (kappa_trial - kappa);
+        const double increase =
+            grad.head(m).dot(nu_trial - nu) + grad.tail(w()).dot(kappa_trial - kappa);
+        const double phi_trial = phi(nu_trial, kappa_trial, inner(s_trial, lb, ub, z_trial));
+        // Near the maximum φ's change falls below its roundoff; a step within that is taken.
+        const double roundoff = kPhiRoundoff * (1.0 + std::abs(phi0));
+        if (phi_trial >= phi0 + kArmijoFraction * increase - roundoff) {
+          accepted = true;
+          break;
+        }
+      }
+      if (!accepted) return QpFailure::DualLineSearch;
+      nu = nu_trial;
+      kappa = kappa_trial;
+    }
+  }
+
+  void add_working(const std::vector<RowBlock>& blocks, const Constraint& c) {
+    const RowBlock& blk = blocks[static_cast<size_t>(c.block)];
+    working.push_back({c, c.sign > 0 ? blk.hi[c.index] : blk.lo[c.index]});
+    const Index r = w() - 1;
+    if (Cw.rows() < w()) Cw.conservativeResize(std::max<Index>(2 * Cw.rows(), 8), n);
+    Cw.row(r) = blk.rows->row(c.index);
+    kappa.conservativeResize(w());
+    kappa[r] = 0;
+  }
+
+  void reset_dual() {
+    nu.setZero(m);
+    working.clear();
+    kappa.resize(0);
+  }
+
+  /// Rounds: maximize the dual for the working rows, then add the most violated other rows
+  /// (the peaks of their runs); done when none is violated. W only grows, so this terminates.
+  QpFailure rounds(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
+                   const QpSettings& settings, int& iterations, int& row_checks) {
+    candidates.begin(blocks, n);
+    auto in_working = [&](int b, Index row) {
+      for (const auto& r : working)
+        if (r.c.block == b && r.c.index == row) return true;
+      return false;
+    };
+    for (;;) {
+      const QpFailure f = maximize(lb, ub, settings, iterations);
+      if (f != QpFailure::None) return f;
+      candidates.full_check(z, settings.row_violation_tol, in_working);
+      ++row_checks;
+      int added = 0;
+      // A working row holds one side; it may pass its other bound (tight two-sided rows).
+      const Index w0 = w();
+      for (Index r = 0; r < w0; ++r) {
+        const Constraint c = working[static_cast<size_t>(r)].c;
+        const RowBlock& blk = blocks[static_cast<size_t>(c.block)];
+        const double value = Cw.row(r).dot(z);
+        const bool other_violated = c.sign > 0 ? value < blk.lo[c.index] - settings.row_violation_tol
+                                               : value > blk.hi[c.index] + settings.row_violation_tol;
+        bool other_held = false;
+        for (const auto& o : working) other_held |= o.c.block == c.block && o.c.index == c.index && o.c.sign != c.sign;
+        if (other_violated && !other_held) add_working(blocks, {c.block, c.index, -c.sign}), ++added;
+      }
+      for (; added < kRowsPerRound; ++added) {
+        double best = 0;
+        Constraint worst{};
+        if (!candidates.most_violated(z, settings.row_violation_tol, in_working, best, worst))
+          break;
+        add_working(blocks, worst);
+      }
+      if (added == 0) return QpFailure::None;
+    }
+  }
+};
+
+LowRankQpSolver::LowRankQpSolver() : impl_(std::make_unique<Impl>()) {}
+LowRankQpSolver::~LowRankQpSolver() = default;
+
+void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g) {
+  Impl& s = *impl_;
+  s.A = &A;
+  s.d = &d;
+  s.g = &g;
+  s.m = A.rows();
+  s.n = A.cols();
+  if (d.size() != s.n || g.size() != s.n)
+    throw std::invalid_argument("LowRankQpSolver::setup: d and g must have A.cols() entries");
+  s.finite = A.allFinite() && d.allFinite() && g.allFinite();
+  s.positive = (d.array() > 0).all();
+  s.reset_dual();
+  s.gram.resize(s.m, s.m);
+  s.gram_valid = false;
+  s.gram_free.assign(static_cast<size_t>(s.n), 0);
+  s.is_free.assign(static_cast<size_t>(s.n), 0);
+  s.gather.resize(s.m, std::min<Index>(kGatherColumns, std::max<Index>(s.n, 1)));
+  s.inv_d = d.cwiseInverse();
+  for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.scaled_free}) v->resize(s.n);
+  s.Az.resize(s.m);
+}
+
+QpResult LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
+                                const std::vector<RowBlock>& blocks, const QpSettings& settings) {
+  QpResult out;
+  solve(lb, ub, blocks, settings, out);
+  return out;
+}
+
+void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
+                            const std::vector<RowBlock>& blocks, const QpSettings& settings,
+                            QpResult& out) {
+  Impl& s = *impl_;
+  out.status = QpStatus::Failed;
+  out.failure = QpFailure::None;
+  out.block_phase_exit = QpFailure::None;
+  out.iterations = 0;
+  out.active_rows = out.active_bounds = out.row_checks = 0;
+  out.used_box_pass = false;
+  out.max_row_violation = out.max_box_violation = 0;
+  out.objective = 0;
+  out.z.setZero(s.n);
+  out.box_duals.setZero(s.n);
+  out.row_duals.resize(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b) out.row_duals[b].setZero(blocks[b].lo.size());
+  if (!s.A) throw std::logic_error("LowRankQpSolver::solve before setup");
+  if (!s.finite || !lb.allFinite() || !ub.allFinite()) {
+    out.failure = QpFailure::NonFiniteData;
+    out.status = status_of(out.failure);
+    return;
+  }
+  if (!s.positive) {
+    out.failure = QpFailure::NotPositiveDefinite;
+    out.status = status_of(out.failure);
+    return;
+  }
+  int iterations = 0, row_checks = 0;
+  // Warm start: ν, κ and the working rows of the previous box (rows with κ = 0 are inactive).
+  const bool warm = s.nu.squaredNorm() > 0 || s.w() > 0;
+  QpFailure f = s.rounds(lb, ub, blocks, settings, iterations, row_checks);
+  if (f != QpFailure::None && warm) {
+    out.block_phase_exit = f;
+    s.reset_dual();
+    f = s.rounds(lb, ub, blocks, settings, iterations, row_checks);
+  }
+  out.iterations = iterations;
+  out.failure = f;
+  out.status = status_of(f);
+  if (f != QpFailure::None) {
+    s.reset_dual();
+    return;
+  }
+  const Vector& d = *s.d;
+  out.z = s.z;
+  for (Index i = 0; i < s.n; ++i) {
+    const bool clipped = !(s.s[i] / d[i] > lb[i] && s.s[i] / d[i] < ub[i]);
+    out.box_duals[i] = clipped ? s.s[i] - d[i] * s.z[i] : 0.0;
+    out.active_bounds += clipped;
+  }
+  for (Index r = 0; r < s.w(); ++r) {
+    const Constraint& c = s.working[static_cast<size_t>(r)].c;
+    out.row_duals[static_cast<size_t>(c.block)][c.index] += s.kappa[r];  // a row may hold both sides
+  }
+  for (const Vector& y : out.row_duals) out.active_rows += static_cast<int>((y.array() != 0).count());
+  out.objective = 0.5 * (d.array() * s.z.array().square()).sum() + 0.5 * s.Az.squaredNorm() +
+                  s.g->dot(s.z);
+  for (const RowBlock& blk : blocks) {
+    if (blk.lo.size() == 0) continue;
+    const Vector cz = (*blk.rows) * s.z;
+    out.max_row_violation = std::max(
+        out.max_row_violation,
+        std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
+  }
+  out.max_row_violation = std::max(0.0, out.max_row_violation);
+  out.row_checks = row_checks;
+}
+
+}  // namespace hygipo
