@@ -3,6 +3,7 @@
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <string>
 
@@ -143,9 +144,12 @@ double peak_memory_bytes() {
 }
 void reset_peak_memory() { std::ofstream("/proc/self/clear_refs") << "5"; }
 
+/// learner.qp_form of the scaling cases (`--qp-form=auto|dense|low_rank`).
+std::string g_scaling_qp_form = "auto";
+
 /// Cost growth (issue 13 #4): one update of the first-update fixture with hidden layers
 /// {h, h}, batch b and horizon N (args h, b, N), 2 threads; `peak_GB` is the process's peak
-/// resident memory during fixture and update.
+/// resident memory during fixture and update; `low_rank` 1 when the low-rank QP form ran.
 void BM_ScalingUpdate(benchmark::State& state) {
   reset_peak_memory();
   const int h = static_cast<int>(state.range(0)), b = static_cast<int>(state.range(1));
@@ -154,6 +158,7 @@ void BM_ScalingUpdate(benchmark::State& state) {
   config.hidden_layers = {h, h};
   config.task.horizon = horizon;
   config.learner.threads = config.trial.threads = 2;
+  config.learner.qp_form = g_scaling_qp_form;
   use_single_threaded_blas();
   const quad::Benchmark bench = quad::make_benchmark(config);
   Rng rng(0, 0), wrng(0, 1);
@@ -172,6 +177,9 @@ void BM_ScalingUpdate(benchmark::State& state) {
   phases.report(state);
   state.counters["params"] = bench.policy->num_params();
   state.counters["peak_GB"] = peak_memory_bytes() / 1e9;
+  state.counters["low_rank"] = use_low_rank_form(config.learner.qp_form,
+                                                 static_cast<Index>(b) * horizon * 3,
+                                                 bench.policy->num_params());
 }
 
 }  // namespace
@@ -182,8 +190,18 @@ int main(int argc, char** argv) {
   bool scaling = false;
   int kept = 1;
   for (int i = 1; i < argc; ++i) {
-    if (std::string(argv[i]) == "--scaling") scaling = true;
-    else argv[kept++] = argv[i];
+    const std::string arg = argv[i];
+    if (arg == "--scaling") {
+      scaling = true;
+    } else if (arg.rfind("--qp-form=", 0) == 0) {
+      g_scaling_qp_form = arg.substr(10);
+      if (g_scaling_qp_form != "auto" && g_scaling_qp_form != "dense" && g_scaling_qp_form != "low_rank") {
+        std::fprintf(stderr, "--qp-form must be auto, dense or low_rank, got \"%s\"\n", g_scaling_qp_form.c_str());
+        return 2;
+      }
+    } else {
+      argv[kept++] = argv[i];
+    }
   }
   argc = kept;
   if (scaling)

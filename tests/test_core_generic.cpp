@@ -367,6 +367,45 @@ TEST(GenericCore, OutputRegularizationKeepsThePolicyOutputsInPlace) {
   EXPECT_LT(change[1], 0.3 * change[0]) << change[0] << " vs " << change[1];
 }
 
+// The low-rank form (learner.qp_form "low_rank": H = D + AᵀA kept as its rows) is the same
+// update as the dense form: the same attempts, predicted costs and step, with the state rows
+// and with the function-space damping rows appended to A.
+TEST(GenericCore, LowRankFormGivesTheDenseUpdate) {
+  Scenario s;
+  Rng rng(8, 0);
+  const Vector theta0 = s.policy->initial_parameters(rng) * 2.0;
+  const auto batch = scattered_batch(s, theta0, 0.0);
+  const std::vector<Vector> refs = s.refs->spread();
+  for (const double mu : {0.0, 1.0}) {
+    s.learner.output_regularization = mu;
+    Vector theta[2];
+    UpdateSummary rec[2];
+    for (int k = 0; k < 2; ++k) {
+      s.learner.qp_form = k == 0 ? "dense" : "low_rank";
+      Learner learner(problem(s, refs), 4);
+      theta[k] = theta0;
+      rec[k] = learner.update(batch, theta[k]);
+    }
+    SCOPED_TRACE("mu " + std::to_string(mu));
+    ASSERT_EQ(rec[0].attempts.size(), rec[1].attempts.size());
+    for (size_t a = 0; a < rec[0].attempts.size(); ++a) {
+      EXPECT_EQ(rec[1].attempts[a].qp_status, rec[0].attempts[a].qp_status);
+      EXPECT_NEAR(rec[1].attempts[a].predicted_cost, rec[0].attempts[a].predicted_cost,
+                  1e-9 * std::abs(rec[0].attempts[a].predicted_cost));
+      EXPECT_EQ(rec[1].attempts[a].qp_active_bounds, rec[0].attempts[a].qp_active_bounds);
+    }
+    EXPECT_EQ(rec[1].outcome, rec[0].outcome);
+    const double step = (theta[0] - theta0).lpNorm<Eigen::Infinity>();
+    ASSERT_GT(step, 0.0);
+    EXPECT_LT((theta[1] - theta[0]).lpNorm<Eigen::Infinity>(), 1e-7 * step);
+  }
+  // "auto" picks the low-rank form only with at most a quarter as many rows as parameters.
+  EXPECT_TRUE(use_low_rank_form("auto", 100, 400));
+  EXPECT_FALSE(use_low_rank_form("auto", 101, 400));
+  EXPECT_TRUE(use_low_rank_form("low_rank", 10000, 400));
+  EXPECT_FALSE(use_low_rank_form("dense", 1, 400));
+}
+
 // The trust region's rule, call by call: it is the only writer of δ.
 TEST(TrustRegion, TypedCallsFollowTheRule) {
   TrustRegionSettings t;

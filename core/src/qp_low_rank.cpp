@@ -5,8 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
 #include <stdexcept>
 
 #include "hygipo/blas.hpp"
@@ -23,6 +21,8 @@ constexpr Index kGatherColumns = 256;
 /// Armijo sufficient-increase fraction and the number of step halvings tried.
 constexpr double kArmijoFraction = 1e-4;
 constexpr int kMaxHalvings = 50;
+/// s = −(g + Aᵀν + C_Wᵀκ) and Az are recomputed from scratch this often (else updated).
+constexpr int kRefreshIterations = 10;
 /// Relative roundoff of φ's evaluation (a sum over the n coordinates and the m rows).
 constexpr double kPhiRoundoff = 1e-13;
 /// The κ block of the Newton matrix, C_W,F D_F⁻¹ C_W,Fᵀ, is singular when a working row has no
@@ -62,9 +62,12 @@ struct LowRankQpSolver::Impl {
   Index gram_updates = 0;  ///< columns added/removed since the last rebuild
   Matrix gather;
   // Newton iteration buffers.
-  Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d, scaled_free;
+  Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d;
   Matrix K, CwT_scaled, A_CwT;
-  Vector nu_trial, kappa_trial;
+  Vector nu_trial, kappa_trial, z_prev;
+  double trial_box_part = 0;
+  bool carried = false;  ///< s_trial, z_trial hold the accepted point of the last iteration
+  std::vector<Index> moved, free_idx;
   std::vector<Index> moving;  ///< working rows whose κ takes the Newton step
   RowCandidates candidates;
 
@@ -139,12 +142,35 @@ struct LowRankQpSolver::Impl {
                      int& iterations) {
     grad.resize(m + w());
     const Vector& dv = *d;
+    // s, z, φ's box part and Az are carried over from the accepted trial point (Az updated by
+    // the coordinates of z that moved) and recomputed from scratch every kRefreshIterations
+    // and before a convergence is reported.
+    bool exact = false;
+    double box_part = 0;
     for (int it = 0;; ++it) {
-      compute_s(nu, kappa, s);
-      const double box_part = inner(s, lb, ub, z);
+      if (it == 0 || it % kRefreshIterations == 0 || !carried) {
+        compute_s(nu, kappa, s);
+        box_part = inner(s, lb, ub, z);
+        Az.noalias() = (*A) * z;
+        exact = true;
+      } else {
+        s.swap(s_trial);
+        z_prev.swap(z);
+        z.swap(z_trial);
+        box_part = trial_box_part;
+        moved.clear();
+        for (Index j = 0; j < n; ++j)
+          if (z[j] != z_prev[j]) moved.push_back(j);
+        if (static_cast<Index>(moved.size()) * 4 > n) {
+          Az.noalias() = (*A) * z;
+        } else {
+          for (Index j : moved) Az += A->col(j) * (z[j] - z_prev[j]);
+        }
+        exact = false;
+      }
+      carried = false;
       const double phi0 = phi(nu, kappa, box_part);
       if (!std::isfinite(phi0) || !z.allFinite()) return QpFailure::NonFiniteIterate;
-      Az.noalias() = (*A) * z;
       grad.head(m) = Az - nu;
       double target_scale = 1.0, kappa_gap = 0;
       for (Index r = 0; r < w(); ++r) {
@@ -162,11 +188,11 @@ struct LowRankQpSolver::Impl {
           grad.head(m).lpNorm<Eigen::Infinity>() <= settings.dual_tol * nu_scale &&
           kappa_gap <= std::max(settings.dual_tol * target_scale,
                                 kRowAccuracy * settings.row_violation_tol);
-      if (std::getenv("LR_DEBUG"))
-        std::fprintf(stderr, "it %d w %ld phi %.12g |gnu| %.3g |gk| %.3g free %ld\n", it,
-                     (long)w(), phi0, grad.head(m).lpNorm<Eigen::Infinity>(), kappa_gap,
-                     (long)std::count(is_free.begin(), is_free.end(), 1));
-      if (converged) return QpFailure::None;
+      if (converged && exact) return QpFailure::None;
+      if (converged) {
+        --it;  // recompute exactly and test again (not an iteration)
+        continue;
+      }
       if (it >= settings.low_rank_max_newton || iterations >= settings.max_iterations)
         return QpFailure::IterationLimit;
       ++iterations;
@@ -181,24 +207,36 @@ struct LowRankQpSolver::Impl {
       }
       const auto wm = static_cast<Index>(moving.size());
       const Index q = m + wm;
-      // Newton matrix K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving].
-      for (Index j = 0; j < n; ++j) is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
+      // Newton matrix K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving]; the row blocks
+      // are sums over the free coordinates only.
+      free_idx.clear();
+      for (Index j = 0; j < n; ++j) {
+        is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
+        if (is_free[j]) free_idx.push_back(j);
+      }
       update_gram();
       K.resize(q, q);
       K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
       K.topLeftCorner(m, m).diagonal().array() += 1.0;
       if (wm > 0) {
-        for (Index j = 0; j < n; ++j) scaled_free[j] = is_free[j] ? inv_d[j] : 0.0;
-        CwT_scaled.resize(n, wm);
+        const auto nf = static_cast<Index>(free_idx.size());
+        CwT_scaled.resize(nf, wm);  // C_moving,F D_F⁻¹, transposed
         for (Index c = 0; c < wm; ++c)
-          CwT_scaled.col(c) =
-              scaled_free.cwiseProduct(Cw.row(moving[static_cast<size_t>(c)]).transpose());
-        A_CwT.resize(m, wm);
-        A_CwT.noalias() = (*A) * CwT_scaled;
+          for (Index i = 0; i < nf; ++i) {
+            const Index j = free_idx[static_cast<size_t>(i)];
+            CwT_scaled(i, c) = Cw(moving[static_cast<size_t>(c)], j) * inv_d[j];
+          }
+        A_CwT.setZero(m, wm);
+        for (Index i = 0; i < nf; ++i)
+          A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
         K.bottomLeftCorner(wm, m) = A_CwT.transpose();
         for (Index c = 0; c < wm; ++c)
-          for (Index c2 = 0; c2 <= c; ++c2)
-            K(m + c, m + c2) = Cw.row(moving[static_cast<size_t>(c)]).dot(CwT_scaled.col(c2));
+          for (Index c2 = 0; c2 <= c; ++c2) {
+            double v = 0;
+            for (Index i = 0; i < nf; ++i)
+              v += Cw(moving[static_cast<size_t>(c)], free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
+            K(m + c, m + c2) = v;
+          }
         const double shift = kRowBlockShift * std::max(1.0, K.diagonal().maxCoeff());
         K.bottomRightCorner(wm, wm).diagonal().array() += shift;
       }
@@ -227,7 +265,8 @@ struct LowRankQpSolver::Impl {
         if (w() > 0) s_trial.noalias() -= Cw.topRows(w()).transpose() * (kappa_trial - kappa);
         const double increase =
             grad.head(m).dot(nu_trial - nu) + grad.tail(w()).dot(kappa_trial - kappa);
-        const double phi_trial = phi(nu_trial, kappa_trial, inner(s_trial, lb, ub, z_trial));
+        trial_box_part = inner(s_trial, lb, ub, z_trial);
+        const double phi_trial = phi(nu_trial, kappa_trial, trial_box_part);
         // Near the maximum φ's change falls below its roundoff; a step within that is taken.
         const double roundoff = kPhiRoundoff * (1.0 + std::abs(phi0));
         if (phi_trial >= phi0 + kArmijoFraction * increase - roundoff) {
@@ -238,6 +277,7 @@ struct LowRankQpSolver::Impl {
       if (!accepted) return QpFailure::DualLineSearch;
       nu = nu_trial;
       kappa = kappa_trial;
+      carried = true;
     }
   }
 
@@ -318,7 +358,7 @@ void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g) {
   s.is_free.assign(static_cast<size_t>(s.n), 0);
   s.gather.resize(s.m, std::min<Index>(kGatherColumns, std::max<Index>(s.n, 1)));
   s.inv_d = d.cwiseInverse();
-  for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.scaled_free}) v->resize(s.n);
+  for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.z_prev}) v->resize(s.n);
   s.Az.resize(s.m);
 }
 

@@ -9,6 +9,19 @@
 
 #include "hygipo/blas.hpp"
 
+namespace hygipo {
+
+bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
+  if (qp_form == "low_rank") return true;
+  if (qp_form == "dense") return false;
+  // Dense: a k × k SYRK over the rows and a k³/3 factorization per update. Low-rank: per dual
+  // Newton iteration an (m × m) factorization and products with A. Measured crossover
+  // (docs/benchmarks.md, "Session 9"): the low-rank form wins from about 4 parameters per row.
+  return 4 * cost_rows <= k;
+}
+
+}  // namespace hygipo
+
 namespace hygipo::detail {
 
 namespace {
@@ -72,15 +85,6 @@ double QuadraticModel::value(const Vector& z, Vector& Hz, Vector& Az) const {
   }
   Hz.noalias() = H * z;
   return c0 + 0.5 * z.dot(Hz) + g.dot(z);
-}
-
-bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
-  if (qp_form == "low_rank") return true;
-  if (qp_form == "dense") return false;
-  // Dense: a k × k SYRK over the rows and a k³/3 factorization per update. Low-rank: per dual
-  // Newton iteration an (m × m) factorization and products with A. Measured crossover
-  // (docs/benchmarks.md, "Session 9"): the low-rank form wins from about 4 parameters per row.
-  return 4 * cost_rows <= k;
 }
 
 UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size) {

@@ -35,9 +35,6 @@ struct QuadraticModel {
   double value(const Vector& z, Vector& Hz, Vector& Az) const;
 };
 
-/// Whether an update whose cost has `cost_rows` rows (damping rows included) on k parameters
-/// uses the low-rank form (LearnerSettings::qp_form; "auto": docs/algorithm.md, "Low-rank form").
-bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k);
 
 struct UpdateWorkspace {
   UpdateWorkspace(const UpdateProblem& problem, int max_batch_size);

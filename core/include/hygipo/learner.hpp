@@ -51,6 +51,10 @@ struct LearnerSettings {
   void validate() const;
 };
 
+/// Whether an update whose quadratic has `rows` rows (cost and damping rows) on k parameters
+/// uses the low-rank form (LearnerSettings::qp_form; "auto": rows ≤ k/4).
+bool use_low_rank_form(const std::string& qp_form, Index rows, Index k);
+
 /// Everything an update reads and never changes.
 struct UpdateProblem {
   std::shared_ptr<const NominalModel> model;
