@@ -3,6 +3,8 @@
 // its phases, and agreement with ProxQP (an independent solver) run on the full problem.
 #include <gtest/gtest.h>
 
+#include <cstring>
+
 #include <proxsuite/proxqp/dense/dense.hpp>
 
 #include "hygipo/qp.hpp"
@@ -370,4 +372,20 @@ TEST(Qp, LowRankFormReportsBadDataAndIterationLimits) {
   EXPECT_EQ(r.failure, QpFailure::IterationLimit);
   EXPECT_EQ(r.status, QpStatus::MaxIterations);
   EXPECT_EQ(to_string(QpFailure::DualLineSearch), "dual_line_search");
+}
+
+// The low-rank form's parallel products and Gram updates use fixed chunks: the same solution,
+// bit for bit, for 1 and 2 threads (A of 3000 columns spans two chunks).
+TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {
+  const RandomQp p = make_problem(11, 3000, 40, 30, 1.0, false, 0.1);
+  const Vector d = Vector::Constant(p.H.rows(), p.damping);
+  QpResult r[2];
+  for (int t = 0; t < 2; ++t) {
+    LowRankQpSolver solver;
+    solver.setup(p.V, d, p.g, t + 1);
+    r[t] = solver.solve(p.lb, p.ub, p.blocks, QpSettings{});
+    ASSERT_EQ(r[t].status, QpStatus::Solved);
+  }
+  EXPECT_EQ(r[0].iterations, r[1].iterations);
+  EXPECT_EQ(0, std::memcmp(r[0].z.data(), r[1].z.data(), sizeof(double) * r[0].z.size()));
 }

@@ -84,7 +84,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
   const bool low_rank = ws.quadratic.low_rank;
   t0 = Clock::now();
   if (low_rank)
-    ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g);
+    ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g, problem_.settings.threads);
   else
     ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
   const double setup_seconds = seconds_since(t0);

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "hygipo/blas.hpp"
+#include "parallel.hpp"
 #include "qp/row_candidates.hpp"
 
 namespace hygipo {
@@ -18,6 +19,10 @@ using qp_detail::RowCandidates;
 namespace {
 /// Columns of A gathered per dsyrk when A_F D_F⁻¹ A_Fᵀ is updated (bounds the gather buffer).
 constexpr Index kGatherColumns = 256;
+/// Columns of A per task of the parallel product Aᵀv (fixed, for thread-count independence).
+constexpr Index kProductChunk = 2048;
+/// Rows of A per task of the parallel product Av.
+constexpr Index kRowChunk = 128;
 /// Armijo sufficient-increase fraction and the number of step halvings tried.
 constexpr double kArmijoFraction = 1e-4;
 constexpr int kMaxHalvings = 50;
@@ -49,6 +54,7 @@ struct LowRankQpSolver::Impl {
   const Vector* d = nullptr;
   const Vector* g = nullptr;
   bool finite = false, positive = false;
+  int threads = 1;
   Index m = 0, n = 0;
   // Dual iterate (kept across solves of one setup: the warm start).
   Vector nu;
@@ -85,8 +91,27 @@ struct LowRankQpSolver::Impl {
     return value;
   }
 
+  /// out = −Aᵀv, in fixed column chunks spread over the threads (each entry is one chunk's
+  /// dot product, so the result does not depend on the thread count).
+  void minus_transposed_product(const Eigen::Ref<const Vector>& v, Vector& out) const {
+    const Index chunks = (n + kProductChunk - 1) / kProductChunk;
+    detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
+      const Index j0 = c * kProductChunk, len = std::min(kProductChunk, n - j0);
+      out.segment(j0, len).noalias() = -(A->middleCols(j0, len).transpose() * v);
+    });
+  }
+
+  /// out = Av, in fixed row chunks spread over the threads.
+  void product(const Vector& v, Vector& out) const {
+    const Index chunks = (m + kRowChunk - 1) / kRowChunk;
+    detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
+      const Index i0 = c * kRowChunk, len = std::min(kRowChunk, m - i0);
+      out.segment(i0, len).noalias() = A->middleRows(i0, len) * v;
+    });
+  }
+
   void compute_s(const Vector& nu_in, const Vector& kappa_in, Vector& s_out) const {
-    s_out.noalias() = -(A->transpose() * nu_in);
+    minus_transposed_product(nu_in, s_out);
     s_out -= *g;
     if (w() > 0) s_out.noalias() -= Cw.topRows(w()).transpose() * kappa_in;
   }
@@ -101,11 +126,14 @@ struct LowRankQpSolver::Impl {
   void gram_add(const std::vector<Index>& cols, double sign) {
     for (size_t c0 = 0; c0 < cols.size(); c0 += kGatherColumns) {
       const auto width = static_cast<Index>(std::min<size_t>(kGatherColumns, cols.size() - c0));
+      // Gathered as rows (width × m), so that gram += sign·gatherᵀgather runs in parallel
+      // panels (syrk_lower_add: the same result for every thread count).
+      gather.resize(width, m);
       for (Index c = 0; c < width; ++c) {
         const Index j = cols[c0 + c];
-        gather.col(c) = A->col(j) * std::sqrt(inv_d[j]);
+        gather.row(c) = A->col(j).transpose() * std::sqrt(inv_d[j]);
       }
-      syrk_columns_lower_add(gather, width, sign, gram);
+      syrk_lower_add(gather, sign, gram, threads);
     }
   }
 
@@ -151,7 +179,7 @@ struct LowRankQpSolver::Impl {
       if (it == 0 || it % kRefreshIterations == 0 || !carried) {
         compute_s(nu, kappa, s);
         box_part = inner(s, lb, ub, z);
-        Az.noalias() = (*A) * z;
+        product(z, Az);
         exact = true;
       } else {
         s.swap(s_trial);
@@ -162,7 +190,7 @@ struct LowRankQpSolver::Impl {
         for (Index j = 0; j < n; ++j)
           if (z[j] != z_prev[j]) moved.push_back(j);
         if (static_cast<Index>(moved.size()) * 4 > n) {
-          Az.noalias() = (*A) * z;
+          product(z, Az);
         } else {
           for (Index j : moved) Az += A->col(j) * (z[j] - z_prev[j]);
         }
@@ -249,7 +277,7 @@ struct LowRankQpSolver::Impl {
       if (!step.allFinite()) return QpFailure::NonFiniteIterate;
 
       // Armijo search along the projected arc y(α) = P(y + αΔ); s moves with (ν, κ).
-      dir_s.noalias() = -(A->transpose() * step.head(m));
+      minus_transposed_product(step.head(m), dir_s);
       double alpha = 1.0;
       bool accepted = false;
       for (int h = 0; h <= kMaxHalvings; ++h, alpha *= 0.5) {
@@ -340,8 +368,9 @@ struct LowRankQpSolver::Impl {
 LowRankQpSolver::LowRankQpSolver() : impl_(std::make_unique<Impl>()) {}
 LowRankQpSolver::~LowRankQpSolver() = default;
 
-void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g) {
+void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g, int threads) {
   Impl& s = *impl_;
+  s.threads = std::max(1, threads);
   s.A = &A;
   s.d = &d;
   s.g = &g;
@@ -356,7 +385,6 @@ void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g) {
   s.gram_valid = false;
   s.gram_free.assign(static_cast<size_t>(s.n), 0);
   s.is_free.assign(static_cast<size_t>(s.n), 0);
-  s.gather.resize(s.m, std::min<Index>(kGatherColumns, std::max<Index>(s.n, 1)));
   s.inv_d = d.cwiseInverse();
   for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.z_prev}) v->resize(s.n);
   s.Az.resize(s.m);

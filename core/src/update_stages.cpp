@@ -14,10 +14,11 @@ namespace hygipo {
 bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
   if (qp_form == "low_rank") return true;
   if (qp_form == "dense") return false;
-  // Dense: a k × k SYRK over the rows and a k³/3 factorization per update. Low-rank: per dual
-  // Newton iteration an (m × m) factorization and products with A. Measured crossover
-  // (docs/benchmarks.md, "Session 9"): the low-rank form wins from about 4 parameters per row.
-  return 4 * cost_rows <= k;
+  // Dense: an m·k²/2 SYRK and a k³/3 factorization per update. Low-rank: per dual Newton
+  // iteration an m³/3 factorization, Gram updates and products with A. At m = k/2 the dense
+  // form costs ≈ 11 low-rank factorizations; measured (docs/benchmarks.md, "Session 9"): at
+  // m = 0.65·k the low-rank form was 1.5× faster, at m = 2.6·k 7.7× slower.
+  return 2 * cost_rows <= k;
 }
 
 }  // namespace hygipo

@@ -36,7 +36,8 @@ class LowRankQpSolver {
   LowRankQpSolver& operator=(const LowRankQpSolver&) = delete;
 
   /// H = diag(d) + AᵀA (A: m × n, d > 0), gradient g; forgets the previous warm start.
-  void setup(const Matrix& A, const Vector& d, const Vector& g);
+  /// `threads` OpenMP threads share the products with A (results do not depend on it).
+  void setup(const Matrix& A, const Vector& d, const Vector& g, int threads = 1);
   /// As QpSolver::solve. `settings` supplies max_iterations (Newton iterations over all
   /// rounds), dual_tol (stopping test on ∇φ), row_violation_tol and box_violation_tol.
   void solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
