@@ -37,6 +37,9 @@ void expect_allocation_free_updates(int threads, double output_regularization) {
   cfg.task.horizon = 60;
   cfg.learner.output_regularization = output_regularization;
   cfg.learner.threads = threads;
+  // The dense QP form (840 rows on 1859 parameters would select the low-rank form, which still
+  // sizes some buffers per iteration: docs/algorithm.md, "Low-rank form").
+  cfg.learner.qp_form = "dense";
   const quad::Benchmark b = quad::make_benchmark(cfg);
   UpdateProblem problem{b.nominal, b.policy, b.task, cfg.learner, b.waypoints->spread()};
   Learner learner(problem, 4);
