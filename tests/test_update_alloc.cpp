@@ -2,6 +2,7 @@
 // update runs with the allocation counter (tests/alloc_counter.cpp) armed.
 #include <gtest/gtest.h>
 
+#include <string>
 #include <vector>
 
 #include "alloc_counter.hpp"
@@ -31,15 +32,15 @@ TEST(AllocationCounter, CountsEigenAndStdAllocations) {
 /// learner's own loops. OpenBLAS runs single-threaded, as in the CLI (use_single_threaded_blas:
 /// the learner parallelizes dsyrk over fixed panels itself, so results do not depend on the
 /// thread count; OpenBLAS's threaded dsyrk also allocated a job table on every call).
-void expect_allocation_free_updates(int threads, double output_regularization) {
+void expect_allocation_free_updates(int threads, double output_regularization,
+                                    const std::string& qp_form) {
   use_single_threaded_blas();
   quad::BenchmarkConfig cfg;
   cfg.task.horizon = 60;
   cfg.learner.output_regularization = output_regularization;
   cfg.learner.threads = threads;
-  // The dense QP form (840 rows on 1859 parameters would select the low-rank form, which still
-  // sizes some buffers per iteration: docs/algorithm.md, "Low-rank form").
-  cfg.learner.qp_form = "dense";
+  // 840 rows on 1859 parameters: "auto" would take the low-rank form; both forms are tested.
+  cfg.learner.qp_form = qp_form;
   const quad::Benchmark b = quad::make_benchmark(cfg);
   UpdateProblem problem{b.nominal, b.policy, b.task, cfg.learner, b.waypoints->spread()};
   Learner learner(problem, 4);
@@ -56,13 +57,23 @@ void expect_allocation_free_updates(int threads, double output_regularization) {
     th = theta;
     learner.trust_region().restore(cfg.learner.trust_region.initial_radius);
     const long n = allocations_in([&] { learner.update(batch, th, summary); });
-    EXPECT_EQ(n, 0) << "update " << i << " with " << threads << " thread(s) allocated " << n
+    EXPECT_EQ(n, 0) << qp_form << " update " << i << " with " << threads << " thread(s) allocated " << n
                     << " time(s); outcome " << to_string(summary.outcome);
     EXPECT_TRUE(summary.accepted());
   }
 }
 
-TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateOneThread) { expect_allocation_free_updates(1, 1.0); }
-TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) { expect_allocation_free_updates(2, 1.0); }
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateOneThread) {
+  expect_allocation_free_updates(1, 1.0, "dense");
+}
+TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) {
+  expect_allocation_free_updates(2, 1.0, "dense");
+}
+TEST(UpdateAllocations, SteadyStateLowRankUpdateDoesNotAllocateOneThread) {
+  expect_allocation_free_updates(1, 1.0, "low_rank");
+}
+TEST(UpdateAllocations, SteadyStateLowRankUpdateDoesNotAllocateTwoThreads) {
+  expect_allocation_free_updates(2, 1.0, "low_rank");
+}
 
 }  // namespace

@@ -16,6 +16,14 @@ namespace hygipo {
 
 void use_single_threaded_blas() { openblas_set_num_threads(1); }
 
+bool cholesky_lower_in_place(double* data, Index n, Index lda) {
+  const int ni = static_cast<int>(n), ldi = static_cast<int>(lda);
+  if (n == 0) return true;
+  int info = 0;
+  dpotrf_("L", &ni, data, &ldi, &info);
+  return info == 0;
+}
+
 bool cholesky_lower_in_place(Matrix& A) {
   const int n = static_cast<int>(A.rows()), lda = static_cast<int>(A.outerStride());
   if (A.cols() != A.rows()) return false;
@@ -25,16 +33,8 @@ bool cholesky_lower_in_place(Matrix& A) {
   return info == 0;
 }
 
-void syrk_columns_lower_add(const Matrix& Y, Index cols, double alpha, Matrix& C) {
-  const int n = static_cast<int>(Y.rows()), k = static_cast<int>(cols);
-  const int lda = static_cast<int>(Y.outerStride()), ldc = static_cast<int>(C.outerStride());
-  const double beta = 1.0;
-  if (n == 0 || k == 0) return;
-  dsyrk_("L", "N", &n, &k, &alpha, Y.data(), &lda, &beta, C.data(), &ldc);
-}
-
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
-  const int n = static_cast<int>(A.cols()), k = static_cast<int>(A.rows());
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads, Index rows) {
+  const int n = static_cast<int>(A.cols()), k = static_cast<int>(rows >= 0 ? rows : A.rows());
   const int lda = static_cast<int>(A.outerStride()), ldc = static_cast<int>(C.outerStride());
   const double beta = 1.0;
   if (n == 0 || k == 0) return;

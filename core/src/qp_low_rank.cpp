@@ -59,7 +59,7 @@ struct LowRankQpSolver::Impl {
   // Dual iterate (kept across solves of one setup: the warm start).
   Vector nu;
   std::vector<WorkingRow> working;
-  Vector kappa;
+  Vector kappa;  ///< κ of the working rows in its head(|W|) (capacity grows)
   RowMatrix Cw;  ///< the working rows, |W| × n (capacity grows)
   // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`.
   Matrix gram;
@@ -69,8 +69,10 @@ struct LowRankQpSolver::Impl {
   Matrix gather;
   // Newton iteration buffers.
   Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d;
-  Matrix K, CwT_scaled, A_CwT;
-  Vector nu_trial, kappa_trial, z_prev;
+  Matrix K_store, CwT_store, A_CwT_store;  ///< capacity buffers; the used parts are blocks
+  Vector nu_trial, kappa_trial, kappa_delta, z_prev, row_values;
+  std::vector<Index> added, removed, all_free;
+  Index row_capacity = 0, buffers_m = -1;  ///< what reserve_rows sized the buffers for
   double trial_box_part = 0;
   bool carried = false;  ///< s_trial, z_trial hold the accepted point of the last iteration
   std::vector<Index> moved, free_idx;
@@ -78,6 +80,25 @@ struct LowRankQpSolver::Impl {
   RowCandidates candidates;
 
   Index w() const { return static_cast<Index>(working.size()); }
+  auto kap() { return kappa.head(w()); }
+  auto kap() const { return kappa.head(w()); }
+
+  /// Grows the buffers whose size follows the working rows to hold `rows` of them (doubling,
+  /// so a steady state allocates nothing).
+  void reserve_rows(Index rows) {
+    if (buffers_m == m && row_capacity >= rows) return;
+    const Index cap = std::max<Index>(buffers_m == m ? 2 * row_capacity : 0, std::max<Index>(rows, 8));
+    kappa.conservativeResize(cap);
+    kappa_trial.resize(cap);
+    kappa_delta.resize(cap);
+    grad.resize(m + cap);
+    step.resize(m + cap);
+    K_store.resize(m + cap, m + cap);
+    A_CwT_store.resize(m, cap);
+    if (buffers_m != m) gather.resize(kGatherColumns, m);
+    row_capacity = cap;
+    buffers_m = m;
+  }
 
   /// z(ν, κ) = clip(s ⊘ d) with s = −(g + Aᵀν + C_Wᵀκ); returns φ's box part Σ ½dz² − sz.
   double inner(const Vector& s_in, const Vector& lb, const Vector& ub, Vector& z_out) const {
@@ -97,7 +118,9 @@ struct LowRankQpSolver::Impl {
     const Index chunks = (n + kProductChunk - 1) / kProductChunk;
     detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
       const Index j0 = c * kProductChunk, len = std::min(kProductChunk, n - j0);
-      out.segment(j0, len).noalias() = -(A->middleCols(j0, len).transpose() * v);
+      // (Negated afterwards: −(Aᵀv) as one expression would go through a temporary.)
+      out.segment(j0, len).noalias() = A->middleCols(j0, len).transpose() * v;
+      out.segment(j0, len) = -out.segment(j0, len);
     });
   }
 
@@ -110,13 +133,13 @@ struct LowRankQpSolver::Impl {
     });
   }
 
-  void compute_s(const Vector& nu_in, const Vector& kappa_in, Vector& s_out) const {
+  void compute_s(const Vector& nu_in, const Eigen::Ref<const Vector>& kappa_in, Vector& s_out) const {
     minus_transposed_product(nu_in, s_out);
     s_out -= *g;
     if (w() > 0) s_out.noalias() -= Cw.topRows(w()).transpose() * kappa_in;
   }
 
-  double phi(const Vector& nu_in, const Vector& kappa_in, double box_part) const {
+  double phi(const Vector& nu_in, const Eigen::Ref<const Vector>& kappa_in, double box_part) const {
     double v = -0.5 * nu_in.squaredNorm() + box_part;
     for (Index r = 0; r < w(); ++r) v -= kappa_in[r] * working[r].target;
     return v;
@@ -128,18 +151,19 @@ struct LowRankQpSolver::Impl {
       const auto width = static_cast<Index>(std::min<size_t>(kGatherColumns, cols.size() - c0));
       // Gathered as rows (width × m), so that gram += sign·gatherᵀgather runs in parallel
       // panels (syrk_lower_add: the same result for every thread count).
-      gather.resize(width, m);
       for (Index c = 0; c < width; ++c) {
         const Index j = cols[c0 + c];
         gather.row(c) = A->col(j).transpose() * std::sqrt(inv_d[j]);
       }
-      syrk_lower_add(gather, sign, gram, threads);
+      syrk_lower_add(gather, sign, gram, threads, width);
     }
   }
 
   /// Brings `gram` to the free mask `is_free`: by the columns that changed, or rebuilt.
   void update_gram() {
-    std::vector<Index> added, removed, all_free;
+    added.clear();
+    removed.clear();
+    all_free.clear();
     for (Index j = 0; j < n; ++j) {
       if (is_free[j]) all_free.push_back(j);
       if (gram_valid && is_free[j] != gram_free[j]) (is_free[j] ? added : removed).push_back(j);
@@ -168,7 +192,7 @@ struct LowRankQpSolver::Impl {
   /// primal point after. The primal is feasible (z = 0), so φ is bounded above.
   QpFailure maximize(const Vector& lb, const Vector& ub, const QpSettings& settings,
                      int& iterations) {
-    grad.resize(m + w());
+    reserve_rows(w());
     const Vector& dv = *d;
     // s, z, φ's box part and Az are carried over from the accepted trial point (Az updated by
     // the coordinates of z that moved) and recomputed from scratch every kRefreshIterations
@@ -177,7 +201,7 @@ struct LowRankQpSolver::Impl {
     double box_part = 0;
     for (int it = 0;; ++it) {
       if (it == 0 || it % kRefreshIterations == 0 || !carried) {
-        compute_s(nu, kappa, s);
+        compute_s(nu, kap(), s);
         box_part = inner(s, lb, ub, z);
         product(z, Az);
         exact = true;
@@ -197,7 +221,7 @@ struct LowRankQpSolver::Impl {
         exact = false;
       }
       carried = false;
-      const double phi0 = phi(nu, kappa, box_part);
+      const double phi0 = phi(nu, kap(), box_part);
       if (!std::isfinite(phi0) || !z.allFinite()) return QpFailure::NonFiniteIterate;
       grad.head(m) = Az - nu;
       double target_scale = 1.0, kappa_gap = 0;
@@ -226,7 +250,7 @@ struct LowRankQpSolver::Impl {
       ++iterations;
 
       // κ_r held at 0 when within ε of it with the gradient pointing out (ε-active set).
-      const double kappa_max = kappa.size() ? kappa.lpNorm<Eigen::Infinity>() : 0.0;
+      const double kappa_max = w() > 0 ? kap().lpNorm<Eigen::Infinity>() : 0.0;
       const double eps = std::min(kActiveFraction * std::max(1.0, kappa_max), kappa_gap);
       moving.clear();
       for (Index r = 0; r < w(); ++r) {
@@ -243,18 +267,21 @@ struct LowRankQpSolver::Impl {
         if (is_free[j]) free_idx.push_back(j);
       }
       update_gram();
-      K.resize(q, q);
+      auto K = K_store.topLeftCorner(q, q);
       K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
       K.topLeftCorner(m, m).diagonal().array() += 1.0;
       if (wm > 0) {
         const auto nf = static_cast<Index>(free_idx.size());
-        CwT_scaled.resize(nf, wm);  // C_moving,F D_F⁻¹, transposed
+        if (CwT_store.rows() < nf || CwT_store.cols() < wm)
+          CwT_store.resize(std::max(CwT_store.rows(), nf), std::max(CwT_store.cols(), wm));
+        auto CwT_scaled = CwT_store.topLeftCorner(nf, wm);  // C_moving,F D_F⁻¹, transposed
         for (Index c = 0; c < wm; ++c)
           for (Index i = 0; i < nf; ++i) {
             const Index j = free_idx[static_cast<size_t>(i)];
             CwT_scaled(i, c) = Cw(moving[static_cast<size_t>(c)], j) * inv_d[j];
           }
-        A_CwT.setZero(m, wm);
+        auto A_CwT = A_CwT_store.leftCols(wm);
+        A_CwT.setZero();
         for (Index i = 0; i < nf; ++i)
           A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
         K.bottomLeftCorner(wm, m) = A_CwT.transpose();
@@ -268,13 +295,14 @@ struct LowRankQpSolver::Impl {
         const double shift = kRowBlockShift * std::max(1.0, K.diagonal().maxCoeff());
         K.bottomRightCorner(wm, wm).diagonal().array() += shift;
       }
-      if (!cholesky_lower_in_place(K)) return QpFailure::ReducedNotPositiveDefinite;
-      step.resize(q);
-      step.head(m) = grad.head(m);
-      for (Index c = 0; c < wm; ++c) step[m + c] = grad[m + moving[static_cast<size_t>(c)]];
-      K.triangularView<Eigen::Lower>().solveInPlace(step);
-      K.triangularView<Eigen::Lower>().transpose().solveInPlace(step);
-      if (!step.allFinite()) return QpFailure::NonFiniteIterate;
+      if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride()))
+        return QpFailure::ReducedNotPositiveDefinite;
+      auto dy = step.head(q);
+      dy.head(m) = grad.head(m);
+      for (Index c = 0; c < wm; ++c) dy[m + c] = grad[m + moving[static_cast<size_t>(c)]];
+      K.triangularView<Eigen::Lower>().solveInPlace(dy);
+      K.triangularView<Eigen::Lower>().transpose().solveInPlace(dy);
+      if (!dy.allFinite()) return QpFailure::NonFiniteIterate;
 
       // Armijo search along the projected arc y(α) = P(y + αΔ); s moves with (ν, κ).
       minus_transposed_product(step.head(m), dir_s);
@@ -283,18 +311,21 @@ struct LowRankQpSolver::Impl {
       for (int h = 0; h <= kMaxHalvings; ++h, alpha *= 0.5) {
         nu_trial = nu + alpha * step.head(m);
         // Multipliers held near 0 move towards it along the segment (1 − α)κ_r.
-        kappa_trial = (1.0 - alpha) * kappa;
+        kappa_trial.head(w()) = (1.0 - alpha) * kap();
         for (Index c = 0; c < wm; ++c) {
           const Index r = moving[static_cast<size_t>(c)];
           const double sigma = working[static_cast<size_t>(r)].c.sign;
           kappa_trial[r] = sigma * std::max(0.0, sigma * (kappa[r] + alpha * step[m + c]));
         }
         s_trial = s + alpha * dir_s;
-        if (w() > 0) s_trial.noalias() -= Cw.topRows(w()).transpose() * (kappa_trial - kappa);
-        const double increase =
-            grad.head(m).dot(nu_trial - nu) + grad.tail(w()).dot(kappa_trial - kappa);
+        if (w() > 0) {
+          kappa_delta.head(w()) = kappa_trial.head(w()) - kap();
+          s_trial.noalias() -= Cw.topRows(w()).transpose() * kappa_delta.head(w());
+        }
+        const double increase = grad.head(m).dot(nu_trial - nu) +
+                                grad.segment(m, w()).dot(kappa_trial.head(w()) - kap());
         trial_box_part = inner(s_trial, lb, ub, z_trial);
-        const double phi_trial = phi(nu_trial, kappa_trial, trial_box_part);
+        const double phi_trial = phi(nu_trial, kappa_trial.head(w()), trial_box_part);
         // Near the maximum φ's change falls below its roundoff; a step within that is taken.
         const double roundoff = kPhiRoundoff * (1.0 + std::abs(phi0));
         if (phi_trial >= phi0 + kArmijoFraction * increase - roundoff) {
@@ -304,7 +335,7 @@ struct LowRankQpSolver::Impl {
       }
       if (!accepted) return QpFailure::DualLineSearch;
       nu = nu_trial;
-      kappa = kappa_trial;
+      kap() = kappa_trial.head(w());
       carried = true;
     }
   }
@@ -315,14 +346,13 @@ struct LowRankQpSolver::Impl {
     const Index r = w() - 1;
     if (Cw.rows() < w()) Cw.conservativeResize(std::max<Index>(2 * Cw.rows(), 8), n);
     Cw.row(r) = blk.rows->row(c.index);
-    kappa.conservativeResize(w());
+    reserve_rows(w());
     kappa[r] = 0;
   }
 
   void reset_dual() {
     nu.setZero(m);
     working.clear();
-    kappa.resize(0);
   }
 
   /// Rounds: maximize the dual for the working rows, then add the most violated other rows
@@ -456,7 +486,9 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
                   s.g->dot(s.z);
   for (const RowBlock& blk : blocks) {
     if (blk.lo.size() == 0) continue;
-    const Vector cz = (*blk.rows) * s.z;
+    if (s.row_values.size() < blk.lo.size()) s.row_values.resize(blk.lo.size());
+    auto cz = s.row_values.head(blk.lo.size());
+    cz.noalias() = (*blk.rows) * s.z;
     out.max_row_violation = std::max(
         out.max_row_violation,
         std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));

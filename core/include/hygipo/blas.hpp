@@ -12,16 +12,16 @@ inline constexpr int kSyrkPanel = 256;
 
 /// Lower triangle of C += alpha · AᵀA. Only the lower triangle of C is referenced. Computed
 /// panel by panel (dsyrk on the diagonal block, dgemm below it), the panels spread over
-/// `threads` OpenMP threads; bitwise the same result for every `threads`.
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
-/// Lower triangle of C += alpha · Y₁Y₁ᵀ with Y₁ the first `cols` columns of Y (one
-/// single-threaded dsyrk).
-void syrk_columns_lower_add(const Matrix& Y, Index cols, double alpha, Matrix& C);
+/// `threads` OpenMP threads; bitwise the same result for every `threads`. `rows` ≥ 0 uses only
+/// the first `rows` rows of A (a buffer larger than its content).
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1, Index rows = -1);
 /// A = LLᵀ in place (LAPACK dpotrf): on success the lower triangle of A holds L, the strict
 /// upper triangle is left as it was. False when A is not square or not (numerically) positive
 /// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into
 /// its own preallocated buffers.
 bool cholesky_lower_in_place(Matrix& A);
+/// The same on the n × n matrix at `data` with leading dimension lda (a block of a buffer).
+bool cholesky_lower_in_place(double* data, Index n, Index lda);
 /// Makes OpenBLAS single-threaded for the whole process: OpenBLAS splits its work by its thread
 /// count, which changes the last bits of the result (issue 10 #17). Process state: the program
 /// calls it once at start (the CLI, the Python module via run_train, the benchmarks).
