@@ -465,6 +465,38 @@ TEST(TrustRegion, SettingErrorsNameTheField) {
 
 // syrk_lower_add: the lower triangle of C + alpha·AᵀA, bitwise the same for every thread count
 // (fixed panels, issue 10 #17), on sizes that are and are not multiples of the panel width.
+// The blocked Cholesky of the low-rank form's Newton systems: L Lᵀ = A, the strict upper
+// triangle untouched, the same bits for every thread count, and an indefinite matrix refused.
+TEST(Blas, BlockedCholeskyIsExactAndTheSameForEveryThreadCount) {
+  use_single_threaded_blas();
+  for (const int n : {7, kSyrkPanel, 2 * kSyrkPanel + 41}) {
+    Rng rng(static_cast<std::uint64_t>(n), 1);
+    Matrix V(n + 5, n);
+    for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1.0, 1.0);
+    const Matrix A = V.transpose() * V + Matrix::Identity(n, n);
+    Matrix padded = Matrix::Constant(n + 3, n, 42.0);  // lda > n: a block of a buffer
+    padded.topRows(n) = A;
+    for (Index j = 1; j < n; ++j)
+      for (Index i = 0; i < j; ++i) padded(i, j) = -7.0;
+    Matrix one = padded;
+    ASSERT_TRUE(cholesky_lower_in_place(one.data(), n, one.outerStride(), 1));
+    const Matrix L = one.topRows(n).triangularView<Eigen::Lower>();
+    EXPECT_LT((L * L.transpose() - A).lpNorm<Eigen::Infinity>(), 1e-10 * A.lpNorm<Eigen::Infinity>());
+    for (Index j = 1; j < n; ++j)
+      for (Index i = 0; i < j; ++i) ASSERT_EQ(one(i, j), -7.0);
+    for (Index j = 0; j < n; ++j) ASSERT_EQ(one(n, j), 42.0);
+    for (const int threads : {2, 3}) {
+      Matrix many = padded;
+      ASSERT_TRUE(cholesky_lower_in_place(many.data(), n, many.outerStride(), threads));
+      EXPECT_EQ(std::memcmp(one.data(), many.data(), sizeof(double) * one.size()), 0)
+          << "n = " << n << ", threads = " << threads;
+    }
+    Matrix indefinite = A;
+    indefinite(n - 1, n - 1) = -1.0;
+    EXPECT_FALSE(cholesky_lower_in_place(indefinite.data(), n, indefinite.outerStride(), 2));
+  }
+}
+
 TEST(Blas, SyrkLowerAddIsTheSameForEveryThreadCount) {
   use_single_threaded_blas();
   for (const int k : {5, kSyrkPanel, 2 * kSyrkPanel + 37}) {

@@ -9,6 +9,9 @@ void dgemm_(const char* transa, const char* transb, const int* m, const int* n, 
             const double* alpha, const double* a, const int* lda, const double* b, const int* ldb,
             const double* beta, double* c, const int* ldc);
 void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* info);
+void dtrsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m,
+            const int* n, const double* alpha, const double* a, const int* lda, double* b,
+            const int* ldb);
 void openblas_set_num_threads(int num_threads);
 }
 
@@ -16,12 +19,48 @@ namespace hygipo {
 
 void use_single_threaded_blas() { openblas_set_num_threads(1); }
 
-bool cholesky_lower_in_place(double* data, Index n, Index lda) {
-  const int ni = static_cast<int>(n), ldi = static_cast<int>(lda);
-  if (n == 0) return true;
-  int info = 0;
-  dpotrf_("L", &ni, data, &ldi, &info);
-  return info == 0;
+bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
+  const int ld = static_cast<int>(lda);
+  const double one = 1.0, minus_one = -1.0;
+  for (Index k0 = 0; k0 < n; k0 += kSyrkPanel) {
+    const int b = static_cast<int>(std::min<Index>(kSyrkPanel, n - k0));
+    const int below = static_cast<int>(n - k0 - b);
+    double* Akk = data + k0 * lda + k0;
+    int info = 0;
+    dpotrf_("L", &b, Akk, &ld, &info);
+    if (info != 0) return false;
+    if (below == 0) break;
+    // Panel below: P ← P · L_kkᵀ⁻¹, in fixed row chunks.
+    double* P = Akk + b;
+    const int chunks = (below + kSyrkPanel - 1) / kSyrkPanel;
+    auto solve_chunk = [&](int c) {
+      const int r0 = c * kSyrkPanel, rows = std::min(kSyrkPanel, below - r0);
+      dtrsm_("R", "L", "T", "N", &rows, &b, &one, Akk, &ld, P + r0, &ld);
+    };
+    // Trailing lower triangle T ← T − P Pᵀ, by column panels of T (dsyrk on the diagonal
+    // block, dgemm below it).
+    double* T = data + (k0 + b) * lda + (k0 + b);
+    auto update_panel = [&](int p) {
+      const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, below - j0), rest = below - j0 - w;
+      dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, T + static_cast<Index>(j0) * lda + j0, &ld);
+      if (rest > 0)
+        dgemm_("N", "T", &rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
+               T + static_cast<Index>(j0) * lda + j0 + w, &ld);
+    };
+    if (threads <= 1 || chunks == 1) {
+      for (int c = 0; c < chunks; ++c) solve_chunk(c);
+      for (int c = 0; c < chunks; ++c) update_panel(c);
+    } else {
+#pragma omp parallel num_threads(std::min(threads, chunks))
+      {
+#pragma omp for schedule(dynamic, 1)
+        for (int c = 0; c < chunks; ++c) solve_chunk(c);
+#pragma omp for schedule(dynamic, 1)
+        for (int c = 0; c < chunks; ++c) update_panel(c);
+      }
+    }
+  }
+  return true;
 }
 
 bool cholesky_lower_in_place(Matrix& A) {

@@ -295,7 +295,7 @@ struct LowRankQpSolver::Impl {
         const double shift = kRowBlockShift * std::max(1.0, K.diagonal().maxCoeff());
         K.bottomRightCorner(wm, wm).diagonal().array() += shift;
       }
-      if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride()))
+      if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride(), threads))
         return QpFailure::ReducedNotPositiveDefinite;
       auto dy = step.head(q);
       dy.head(m) = grad.head(m);

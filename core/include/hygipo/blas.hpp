@@ -20,8 +20,11 @@ void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1, I
 /// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into
 /// its own preallocated buffers.
 bool cholesky_lower_in_place(Matrix& A);
-/// The same on the n × n matrix at `data` with leading dimension lda (a block of a buffer).
-bool cholesky_lower_in_place(double* data, Index n, Index lda);
+/// The same on the n × n matrix at `data` with leading dimension lda (a block of a buffer),
+/// blocked right-looking in fixed panels of kSyrkPanel (dpotrf on the diagonal block, dtrsm on
+/// the panel below in fixed row chunks, the trailing update as in syrk_lower_add), the panels'
+/// pieces spread over `threads` OpenMP threads: bitwise the same factor for every `threads`.
+bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads);
 /// Makes OpenBLAS single-threaded for the whole process: OpenBLAS splits its work by its thread
 /// count, which changes the last bits of the result (issue 10 #17). Process state: the program
 /// calls it once at start (the CLI, the Python module via run_train, the benchmarks).
