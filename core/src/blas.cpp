@@ -73,8 +73,14 @@ bool cholesky_lower_in_place(Matrix& A) {
 }
 
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads, Index rows) {
-  const int n = static_cast<int>(A.cols()), k = static_cast<int>(rows >= 0 ? rows : A.rows());
-  const int lda = static_cast<int>(A.outerStride()), ldc = static_cast<int>(C.outerStride());
+  syrk_lower_add(A.data(), rows >= 0 ? rows : A.rows(), A.cols(), A.outerStride(), alpha, C.data(),
+                 C.outerStride(), threads);
+}
+
+void syrk_lower_add(const double* A_data, Index rows, Index cols, Index lda_in, double alpha,
+                    double* C_data, Index ldc_in, int threads) {
+  const int n = static_cast<int>(cols), k = static_cast<int>(rows);
+  const int lda = static_cast<int>(lda_in), ldc = static_cast<int>(ldc_in);
   const double beta = 1.0;
   if (n == 0 || k == 0) return;
   // Column panel p of the lower triangle: its diagonal block by dsyrk, the block below it by
@@ -83,8 +89,8 @@ void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads, Index
   const int panels = (n + kSyrkPanel - 1) / kSyrkPanel;
   auto panel = [&](int p) {
     const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, n - j0), below = n - j0 - w;
-    const double* Aj = A.data() + static_cast<Index>(j0) * lda;
-    double* Cjj = C.data() + static_cast<Index>(j0) * ldc + j0;
+    const double* Aj = A_data + static_cast<Index>(j0) * lda;
+    double* Cjj = C_data + static_cast<Index>(j0) * ldc + j0;
     dsyrk_("L", "T", &w, &k, &alpha, Aj, &lda, &beta, Cjj, &ldc);
     if (below > 0)
       dgemm_("T", "N", &below, &w, &k, &alpha, Aj + static_cast<Index>(w) * lda, &lda, Aj, &lda,

@@ -70,6 +70,9 @@ struct LowRankQpSolver::Impl {
   // Newton iteration buffers.
   Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d;
   Matrix K_store, CwT_store, A_CwT_store;  ///< capacity buffers; the used parts are blocks
+  // Free-space Newton solves (|F| ≤ m/2): U = A_F D_F^{-1/2}, M = I + UᵀU, V, M⁻¹Vᵀ.
+  Matrix U_store, M_store, V_store, W_store;
+  Vector f_buf, f_buf2;
   Vector nu_trial, kappa_trial, kappa_delta, z_prev, row_values;
   std::vector<Index> added, removed, all_free;
   Index row_capacity = 0, buffers_m = -1;  ///< what reserve_rows sized the buffers for
@@ -95,6 +98,15 @@ struct LowRankQpSolver::Impl {
     step.resize(m + cap);
     K_store.resize(m + cap, m + cap);
     A_CwT_store.resize(m, cap);
+    const Index f_cap = m / 2 + 1;
+    if (buffers_m != m) {
+      U_store.resize(m, f_cap);
+      M_store.resize(f_cap, f_cap);
+      f_buf.resize(f_cap);
+      f_buf2.resize(f_cap);
+    }
+    V_store.resize(cap, f_cap);
+    W_store.resize(f_cap, cap);
     if (buffers_m != m) gather.resize(kGatherColumns, m);
     row_capacity = cap;
     buffers_m = m;
@@ -185,6 +197,125 @@ struct LowRankQpSolver::Impl {
     gram_valid = true;
   }
 
+  /// δ of the κ block: kRowBlockShift · max(1, largest diagonal entry of C_F D_F⁻¹ C_Fᵀ).
+  double row_block_shift(Index wm) const {
+    double largest = 1.0;
+    for (Index c = 0; c < wm; ++c) {
+      double v = 0;
+      for (Index j : free_idx) {
+        const double cj = Cw(moving[static_cast<size_t>(c)], j);
+        v += cj * cj * inv_d[j];
+      }
+      largest = std::max(largest, v);
+    }
+    return kRowBlockShift * largest;
+  }
+
+  /// The Newton step Δ = K⁻¹ (∇_ν φ, ∇_κ φ of the moving rows) into step.head(m + wm), with
+  /// K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving], factored in the rows' space
+  /// ((m + wm)², A_F D_F⁻¹ A_Fᵀ kept up to date by update_gram).
+  QpFailure newton_step_row_space(Index wm) {
+    const Index q = m + wm;
+    update_gram();
+    auto K = K_store.topLeftCorner(q, q);
+    K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
+    K.topLeftCorner(m, m).diagonal().array() += 1.0;
+    if (wm > 0) {
+      const auto nf = static_cast<Index>(free_idx.size());
+      if (CwT_store.rows() < nf || CwT_store.cols() < wm)
+        CwT_store.resize(std::max(CwT_store.rows(), nf), std::max(CwT_store.cols(), wm));
+      auto CwT_scaled = CwT_store.topLeftCorner(nf, wm);  // C_moving,F D_F⁻¹, transposed
+      for (Index c = 0; c < wm; ++c)
+        for (Index i = 0; i < nf; ++i) {
+          const Index j = free_idx[static_cast<size_t>(i)];
+          CwT_scaled(i, c) = Cw(moving[static_cast<size_t>(c)], j) * inv_d[j];
+        }
+      auto A_CwT = A_CwT_store.leftCols(wm);
+      A_CwT.setZero();
+      for (Index i = 0; i < nf; ++i)
+        A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
+      K.bottomLeftCorner(wm, m) = A_CwT.transpose();
+      for (Index c = 0; c < wm; ++c)
+        for (Index c2 = 0; c2 <= c; ++c2) {
+          double v = 0;
+          for (Index i = 0; i < nf; ++i)
+            v += Cw(moving[static_cast<size_t>(c)], free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
+          K(m + c, m + c2) = v;
+        }
+      K.bottomRightCorner(wm, wm).diagonal().array() += row_block_shift(wm);
+    }
+    if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride(), threads))
+      return QpFailure::ReducedNotPositiveDefinite;
+    auto dy = step.head(q);
+    dy.head(m) = grad.head(m);
+    for (Index c = 0; c < wm; ++c) dy[m + c] = grad[m + moving[static_cast<size_t>(c)]];
+    K.triangularView<Eigen::Lower>().solveInPlace(dy);
+    K.triangularView<Eigen::Lower>().transpose().solveInPlace(dy);
+    return dy.allFinite() ? QpFailure::None : QpFailure::NonFiniteIterate;
+  }
+
+  /// The same step with the factorization in the free coordinates' space, for |F| ≤ m/2.
+  /// With U = A_F D_F^{-1/2}, V = C_moving,F D_F^{-1/2} and M = I + UᵀU (|F| × |F|):
+  /// (I + UUᵀ)⁻¹ = I − U M⁻¹ Uᵀ (Woodbury), the κ block's Schur complement is
+  /// S = V M⁻¹ Vᵀ + δI, and
+  ///   Δκ = S⁻¹ (b_κ − V M⁻¹ Uᵀ b_ν),   c = b_ν − U Vᵀ Δκ,   Δν = c − U M⁻¹ Uᵀ c.
+  QpFailure newton_step_free_space(Index wm) {
+    const auto f = static_cast<Index>(free_idx.size());
+    const Index q = m + wm;
+    auto U = U_store.leftCols(f);
+    for (Index i = 0; i < f; ++i) {
+      const Index j = free_idx[static_cast<size_t>(i)];
+      U.col(i) = A->col(j) * std::sqrt(inv_d[j]);
+    }
+    auto M = M_store.topLeftCorner(f, f);
+    M.setIdentity();
+    if (f > 0)
+      syrk_lower_add(U_store.data(), m, f, U_store.outerStride(), 1.0, M_store.data(),
+                     M_store.outerStride(), threads);
+    if (!cholesky_lower_in_place(M_store.data(), f, M_store.outerStride(), threads))
+      return QpFailure::ReducedNotPositiveDefinite;
+    const auto Ml = M.triangularView<Eigen::Lower>();
+    auto dy = step.head(q);
+    auto t = f_buf.head(f);
+    t.noalias() = U.transpose() * grad.head(m);
+    Ml.solveInPlace(t);
+    Ml.transpose().solveInPlace(t);  // t = M⁻¹ Uᵀ b_ν
+    if (wm > 0) {
+      auto V = V_store.topLeftCorner(wm, f);
+      for (Index c = 0; c < wm; ++c)
+        for (Index i = 0; i < f; ++i) {
+          const Index j = free_idx[static_cast<size_t>(i)];
+          V(c, i) = Cw(moving[static_cast<size_t>(c)], j) * std::sqrt(inv_d[j]);
+        }
+      auto W = W_store.topLeftCorner(f, wm);  // M⁻¹ Vᵀ
+      W = V.transpose();
+      Ml.solveInPlace(W);
+      Ml.transpose().solveInPlace(W);
+      auto S = K_store.topLeftCorner(wm, wm);
+      S.noalias() = V * W;
+      S.diagonal().array() += row_block_shift(wm);
+      if (!cholesky_lower_in_place(K_store.data(), wm, K_store.outerStride(), threads))
+        return QpFailure::ReducedNotPositiveDefinite;
+      auto x2 = dy.tail(wm);
+      for (Index c = 0; c < wm; ++c) x2[c] = grad[m + moving[static_cast<size_t>(c)]];
+      x2.noalias() -= V * t;
+      S.triangularView<Eigen::Lower>().solveInPlace(x2);
+      S.triangularView<Eigen::Lower>().transpose().solveInPlace(x2);
+      auto vx = f_buf2.head(f);
+      vx.noalias() = V.transpose() * x2;
+      dy.head(m) = grad.head(m);
+      dy.head(m).noalias() -= U * vx;  // c = b_ν − U Vᵀ Δκ
+    } else {
+      dy.head(m) = grad.head(m);
+    }
+    auto u = f_buf.head(f);
+    u.noalias() = U.transpose() * dy.head(m);
+    Ml.solveInPlace(u);
+    Ml.transpose().solveInPlace(u);
+    dy.head(m).noalias() -= U * u;
+    return dy.allFinite() ? QpFailure::None : QpFailure::NonFiniteIterate;
+  }
+
   /// Maximizes φ over ν and the sign-constrained κ (σ_r κ_r ≥ 0: a row at its upper bound
   /// pushes down, at its lower bound up) for the current working rows, by projected Newton
   /// (Bertsekas 1982) in κ: multipliers at 0 whose gradient points out are held there, the
@@ -259,50 +390,15 @@ struct LowRankQpSolver::Impl {
       }
       const auto wm = static_cast<Index>(moving.size());
       const Index q = m + wm;
-      // Newton matrix K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving]; the row blocks
-      // are sums over the free coordinates only.
       free_idx.clear();
       for (Index j = 0; j < n; ++j) {
         is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
         if (is_free[j]) free_idx.push_back(j);
       }
-      update_gram();
-      auto K = K_store.topLeftCorner(q, q);
-      K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
-      K.topLeftCorner(m, m).diagonal().array() += 1.0;
-      if (wm > 0) {
-        const auto nf = static_cast<Index>(free_idx.size());
-        if (CwT_store.rows() < nf || CwT_store.cols() < wm)
-          CwT_store.resize(std::max(CwT_store.rows(), nf), std::max(CwT_store.cols(), wm));
-        auto CwT_scaled = CwT_store.topLeftCorner(nf, wm);  // C_moving,F D_F⁻¹, transposed
-        for (Index c = 0; c < wm; ++c)
-          for (Index i = 0; i < nf; ++i) {
-            const Index j = free_idx[static_cast<size_t>(i)];
-            CwT_scaled(i, c) = Cw(moving[static_cast<size_t>(c)], j) * inv_d[j];
-          }
-        auto A_CwT = A_CwT_store.leftCols(wm);
-        A_CwT.setZero();
-        for (Index i = 0; i < nf; ++i)
-          A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
-        K.bottomLeftCorner(wm, m) = A_CwT.transpose();
-        for (Index c = 0; c < wm; ++c)
-          for (Index c2 = 0; c2 <= c; ++c2) {
-            double v = 0;
-            for (Index i = 0; i < nf; ++i)
-              v += Cw(moving[static_cast<size_t>(c)], free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
-            K(m + c, m + c2) = v;
-          }
-        const double shift = kRowBlockShift * std::max(1.0, K.diagonal().maxCoeff());
-        K.bottomRightCorner(wm, wm).diagonal().array() += shift;
-      }
-      if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride(), threads))
-        return QpFailure::ReducedNotPositiveDefinite;
-      auto dy = step.head(q);
-      dy.head(m) = grad.head(m);
-      for (Index c = 0; c < wm; ++c) dy[m + c] = grad[m + moving[static_cast<size_t>(c)]];
-      K.triangularView<Eigen::Lower>().solveInPlace(dy);
-      K.triangularView<Eigen::Lower>().transpose().solveInPlace(dy);
-      if (!dy.allFinite()) return QpFailure::NonFiniteIterate;
+      const QpFailure solved = 2 * static_cast<Index>(free_idx.size()) <= m
+                                   ? newton_step_free_space(wm)
+                                   : newton_step_row_space(wm);
+      if (solved != QpFailure::None) return solved;
 
       // Armijo search along the projected arc y(α) = P(y + αΔ); s moves with (ν, κ).
       minus_transposed_product(step.head(m), dir_s);

@@ -15,6 +15,10 @@ inline constexpr int kSyrkPanel = 256;
 /// `threads` OpenMP threads; bitwise the same result for every `threads`. `rows` ≥ 0 uses only
 /// the first `rows` rows of A (a buffer larger than its content).
 void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1, Index rows = -1);
+/// The same on raw column-major storage: A is rows × cols with leading dimension lda, C is
+/// cols × cols with leading dimension ldc (blocks of larger buffers).
+void syrk_lower_add(const double* A, Index rows, Index cols, Index lda, double alpha, double* C,
+                    Index ldc, int threads);
 /// A = LLᵀ in place (LAPACK dpotrf): on success the lower triangle of A holds L, the strict
 /// upper triangle is left as it was. False when A is not square or not (numerically) positive
 /// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into
