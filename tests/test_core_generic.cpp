@@ -399,9 +399,9 @@ TEST(GenericCore, LowRankFormGivesTheDenseUpdate) {
     ASSERT_GT(step, 0.0);
     EXPECT_LT((theta[1] - theta[0]).lpNorm<Eigen::Infinity>(), 1e-7 * step);
   }
-  // "auto" picks the low-rank form only with at most half as many rows as parameters.
-  EXPECT_TRUE(use_low_rank_form("auto", 200, 400));
-  EXPECT_FALSE(use_low_rank_form("auto", 201, 400));
+  // "auto" picks the low-rank form only with at most as many rows as parameters.
+  EXPECT_TRUE(use_low_rank_form("auto", 400, 400));
+  EXPECT_FALSE(use_low_rank_form("auto", 401, 400));
   EXPECT_TRUE(use_low_rank_form("low_rank", 10000, 400));
   EXPECT_FALSE(use_low_rank_form("dense", 1, 400));
 }

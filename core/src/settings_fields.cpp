@@ -100,7 +100,7 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> bool& { return s.start_correction; }},
       {"output_regularization", "", "μ of the function-space damping (0: off)",
        +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
-      {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters/2)",
+      {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters)",
        +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
   };
   return t;

@@ -15,10 +15,12 @@ bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
   if (qp_form == "low_rank") return true;
   if (qp_form == "dense") return false;
   // Dense: an m·k²/2 SYRK and a k³/3 factorization per update. Low-rank: per dual Newton
-  // iteration an m³/3 factorization, Gram updates and products with A. At m = k/2 the dense
-  // form costs ≈ 11 low-rank factorizations; measured (docs/benchmarks.md, "Session 9"): at
-  // m = 0.65·k the low-rank form was 1.5× faster, at m = 2.6·k 7.7× slower.
-  return 2 * cost_rows <= k;
+  // iteration a factorization of min(m, |F|)³/3 plus Gram updates and products with A. With
+  // m ≤ k, H is of rank ≤ m before damping, and each low-rank iteration costs at most about
+  // what the dense form pays once. Measured (docs/benchmarks.md, "Session 9"): a whole trial at
+  // m = 0.65·k 1.26× faster (median update 6.6×), a first update at 0.83·k 7.4× faster; at
+  // 2.6·k (the paper's shape) a whole trial 14× slower.
+  return cost_rows <= k;
 }
 
 }  // namespace hygipo

@@ -43,7 +43,7 @@ struct LearnerSettings {
   double output_regularization = 0.0;
   /// How the QP's Hessian is held: "dense" (H formed and factored, k × k), "low_rank"
   /// (H = D + AᵀA kept as its rows, solved in the rows' space; hygipo/qp_low_rank.hpp) or
-  /// "auto" (low-rank when the cost and damping rows number at most half the parameters;
+  /// "auto" (low-rank when the cost and damping rows number at most the parameters;
   /// docs/algorithm.md, "Low-rank form").
   std::string qp_form = "auto";
   int threads = 1;  ///< OpenMP threads of the update's parallel loops
@@ -52,7 +52,7 @@ struct LearnerSettings {
 };
 
 /// Whether an update whose quadratic has `rows` rows (cost and damping rows) on k parameters
-/// uses the low-rank form (LearnerSettings::qp_form; "auto": rows ≤ k/2).
+/// uses the low-rank form (LearnerSettings::qp_form; "auto": rows ≤ k).
 bool use_low_rank_form(const std::string& qp_form, Index rows, Index k);
 
 /// Everything an update reads and never changes.
