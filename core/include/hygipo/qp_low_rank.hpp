@@ -10,12 +10,13 @@
 // whose inner minimiser is z(ν, κ) = clip(−(g + Aᵀν + C_Wᵀκ) ⊘ d, lb, ub) coordinate by
 // coordinate. φ is concave, piecewise quadratic and C¹, with ∇φ = (Az − ν, C_W z − t) and
 // generalized Hessian −(diag(I, 0) + E_F D_F⁻¹ E_Fᵀ), E = [A; C_W], F the unclipped coordinates.
-// A semismooth Newton method with an Armijo line search maximizes it; its Newton systems are
-// (m + |W|)², factored by LAPACK, and A_F D_F⁻¹ A_Fᵀ is updated with the columns that joined or
-// left F (or rebuilt, whichever touches fewer columns). In ν, φ is strongly concave (modulus 1),
-// so the iteration converges globally, and once F is right one full step is exact. An outer
-// loop adds the most violated row (the peak of its run) to W and drops a row whose multiplier
-// has the wrong sign, until z is a KKT point of the full problem.
+// A semismooth Newton method with an Armijo line search along the projected arc (κ is
+// sign-constrained: σ_r κ_r ≥ 0) maximizes it. Its Newton systems are factored in the rows'
+// space ((m + |W|)², A_F D_F⁻¹ A_Fᵀ updated with the columns that joined or left F) or, when
+// |F| ≤ m/2, in the free coordinates' space (M = I + UᵀU, Woodbury). In ν, φ is strongly
+// concave (modulus 1), so the iteration converges globally, and once F is right one full step
+// is exact. An outer loop adds the most violated rows (peaks of their runs) to W until z is a
+// KKT point of the full problem.
 #pragma once
 
 #include <memory>
