@@ -31,7 +31,7 @@ constexpr int kRefreshIterations = 10;
 /// Relative roundoff of φ's evaluation (a sum over the n coordinates and the m rows).
 constexpr double kPhiRoundoff = 1e-13;
 /// The κ block of the Newton matrix, C_W,F D_F⁻¹ C_W,Fᵀ, is singular when a working row has no
-/// free variable; it is shifted by this fraction of the matrix's largest diagonal entry.
+/// free variable; it is shifted by this fraction of max(1, its largest diagonal entry).
 constexpr double kRowBlockShift = 1e-10;
 /// Violated rows added to the working set per round (the most violated first).
 constexpr int kRowsPerRound = 8;
@@ -43,7 +43,8 @@ constexpr double kRowAccuracy = 1e-2;
 
 }  // namespace
 
-/// A working row held as the equality C_r z = t (t its violated bound), with its multiplier.
+/// A working row: the side (sign) of row c that was violated and its bound t; its multiplier
+/// κ_r (Impl::kappa) is sign-constrained, σκ_r ≥ 0, so the row is active only while κ_r ≠ 0.
 struct WorkingRow {
   Constraint c;
   double target;
