@@ -168,18 +168,19 @@ void BM_ScalingUpdate(benchmark::State& state) {
     batch.push_back(bench.real->rollout(*bench.policy, theta0, bench.task.initial_state,
                                         bench.waypoints->sample(wrng), bench.task.horizon));
   PhaseTotals phases;
+  bool low_rank = false;
   for (auto _ : state) {
     Learner learner(UpdateProblem{bench.nominal, bench.policy, bench.task, config.learner, {}}, b);
     Vector theta = theta0;
-    phases.add(state, learner.update(batch, theta));
+    const UpdateSummary summary = learner.update(batch, theta);
+    low_rank = summary.low_rank_qp;
+    phases.add(state, summary);
     benchmark::DoNotOptimize(theta.data());
   }
   phases.report(state);
   state.counters["params"] = bench.policy->num_params();
   state.counters["peak_GB"] = peak_memory_bytes() / 1e9;
-  state.counters["low_rank"] = use_low_rank_form(config.learner.qp_form,
-                                                 static_cast<Index>(b) * horizon * 3,
-                                                 bench.policy->num_params());
+  state.counters["low_rank"] = low_rank;
 }
 
 }  // namespace

@@ -395,6 +395,8 @@ TEST(GenericCore, LowRankFormGivesTheDenseUpdate) {
       EXPECT_EQ(rec[1].attempts[a].qp_active_bounds, rec[0].attempts[a].qp_active_bounds);
     }
     EXPECT_EQ(rec[1].outcome, rec[0].outcome);
+    EXPECT_FALSE(rec[0].low_rank_qp);
+    EXPECT_TRUE(rec[1].low_rank_qp);
     const double step = (theta[0] - theta0).lpNorm<Eigen::Infinity>();
     ASSERT_GT(step, 0.0);
     EXPECT_LT((theta[1] - theta[0]).lpNorm<Eigen::Infinity>(), 1e-7 * step);

@@ -72,9 +72,9 @@ bool cholesky_lower_in_place(Matrix& A) {
   return info == 0;
 }
 
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads, Index rows) {
-  syrk_lower_add(A.data(), rows >= 0 ? rows : A.rows(), A.cols(), A.outerStride(), alpha, C.data(),
-                 C.outerStride(), threads);
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
+  syrk_lower_add(A.data(), A.rows(), A.cols(), A.outerStride(), alpha, C.data(), C.outerStride(),
+                 threads);
 }
 
 void syrk_lower_add(const double* A_data, Index rows, Index cols, Index lda_in, double alpha,

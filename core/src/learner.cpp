@@ -82,6 +82,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
 
   // H is factored once; every radius tried below reuses the factor.
   const bool low_rank = ws.quadratic.low_rank;
+  rec.low_rank_qp = low_rank;
   t0 = Clock::now();
   if (low_rank)
     ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g, problem_.settings.threads);

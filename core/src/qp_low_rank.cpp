@@ -168,7 +168,8 @@ struct LowRankQpSolver::Impl {
         const Index j = cols[c0 + c];
         gather.row(c) = A->col(j).transpose() * std::sqrt(inv_d[j]);
       }
-      syrk_lower_add(gather, sign, gram, threads, width);
+      syrk_lower_add(gather.data(), width, m, gather.outerStride(), sign, gram.data(),
+                     gram.outerStride(), threads);
     }
   }
 

@@ -50,6 +50,21 @@ Index output_pairs(const UpdateProblem& p, Index batch_size) {
   return batch_size * ((p.task.horizon + stride - 1) / stride);
 }
 
+/// Rows of the quadratic's factor A for a batch of `batch_size`: cost rows plus the
+/// function-space damping rows (the count use_low_rank_form decides on).
+Index quadratic_rows(const UpdateProblem& p, Index batch_size, Index cost_states) {
+  const Index damping_rows = p.settings.output_regularization > 0
+                                 ? output_pairs(p, batch_size) * p.policy->output_dim()
+                                 : 0;
+  return batch_size * p.task.horizon * cost_states + damping_rows;
+}
+
+bool dense_form_expected(const UpdateProblem& p, int batch_size) {
+  const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
+  return !use_low_rank_form(p.settings.qp_form, quadratic_rows(p, batch_size, cost_states),
+                            p.policy->num_params());
+}
+
 /// The start state the update predicts a rollout from (LearnerSettings::start_correction).
 void rollout_start(const UpdateProblem& p, const Trajectory& tr, Vector& start) {
   if (p.settings.start_correction)
@@ -90,8 +105,13 @@ double QuadraticModel::value(const Vector& z, Vector& Hz, Vector& Az) const {
   return c0 + 0.5 * z.dot(Hz) + g.dot(z);
 }
 
-UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size) {
+UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
+    : qp(dense_form_expected(p, max_batch_size) ? p.policy->num_params() : 0) {
   const int k = p.policy->num_params();
+  // When a batch of the expected size takes the dense form, its k × k buffers are made here,
+  // once; otherwise the low-rank form's are sized at the first update (and a dense H only if
+  // a larger batch needs it).
+  if (dense_form_expected(p, max_batch_size)) quadratic.H.setZero(k, k);
   quadratic.g.setZero(k);
   lb.resize(k);
   ub.resize(k);
@@ -154,13 +174,11 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   QuadraticModel& q = ws.quadratic;
   const Index k = p.policy->num_params();
   const Index cost_rows = static_cast<Index>(B) * N * nc;
-  const Index damping_rows =
-      p.settings.output_regularization > 0 ? output_pairs(p, B) * p.policy->output_dim() : 0;
-  q.low_rank = use_low_rank_form(p.settings.qp_form, cost_rows + damping_rows, k);
+  const Index all_rows = quadratic_rows(p, B, nc);
+  q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   if (q.low_rank) {
     q.cost_rows = cost_rows;
-    if (q.rows.rows() != cost_rows + damping_rows || q.rows.cols() != k)
-      q.rows.resize(cost_rows + damping_rows, k);
+    if (q.rows.rows() != all_rows || q.rows.cols() != k) q.rows.resize(all_rows, k);
   } else {
     if (q.H.rows() != k) q.H.resize(k, k);
     q.H.setZero();

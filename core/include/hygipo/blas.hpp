@@ -12,9 +12,8 @@ inline constexpr int kSyrkPanel = 256;
 
 /// Lower triangle of C += alpha · AᵀA. Only the lower triangle of C is referenced. Computed
 /// panel by panel (dsyrk on the diagonal block, dgemm below it), the panels spread over
-/// `threads` OpenMP threads; bitwise the same result for every `threads`. `rows` ≥ 0 uses only
-/// the first `rows` rows of A (a buffer larger than its content).
-void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1, Index rows = -1);
+/// `threads` OpenMP threads; bitwise the same result for every `threads`.
+void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
 /// The same on raw column-major storage: A is rows × cols with leading dimension lda, C is
 /// cols × cols with leading dimension ldc (blocks of larger buffers).
 void syrk_lower_add(const double* A, Index rows, Index cols, Index lda, double alpha, double* C,

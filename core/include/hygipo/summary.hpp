@@ -92,6 +92,8 @@ struct UpdateSummary {
   double hybrid_start_cost = 0;
   double linearization_seconds = 0, lifted_seconds = 0, qp_build_seconds = 0,
          qp_solve_seconds = 0, check_seconds = 0, total_seconds = 0;
+  /// The QP was solved in its low-rank form (learner.qp_form); not stored in checkpoints.
+  bool low_rank_qp = false;
 
   bool accepted() const { return outcome == UpdateOutcome::Accepted; }
   /// The accepted attempt, or the last one tried (a zero Attempt when none was).
