@@ -18,8 +18,9 @@ struct Fixture {
   quad::Benchmark bench;
   Vector theta;
   std::vector<Trajectory> batch;
-  explicit Fixture(int threads) {
+  explicit Fixture(int threads, const char* hessian_precision = "double") {
     config.learner.threads = threads;
+    config.learner.hessian_precision = hessian_precision;
     if (const char* e = std::getenv("HYGIPO_BENCH_EPS")) config.learner.step_regularization = std::atof(e);
     config.trial.threads = threads;
     use_single_threaded_blas();
@@ -128,6 +129,27 @@ void BM_FullUpdateConstrained(benchmark::State& state) {
   state.counters["update"] = f.update;
 }
 BENCHMARK(BM_FullUpdateConstrained)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MinTime(3);
+
+/// The same two fixtures with `learner.hessian_precision` "single" (the float32 cost Hessian),
+/// so that one run gives the ratio against the double ones above. The constrained fixture's
+/// update is chosen by the double learner, so both time the same update.
+void BM_FullUpdateSingleHessian(benchmark::State& state) {
+  const Fixture f(static_cast<int>(state.range(0)), "single");
+  run_update_benchmark(state, f, nullptr);
+}
+BENCHMARK(BM_FullUpdateSingleHessian)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
+void BM_FullUpdateConstrainedSingleHessian(benchmark::State& state) {
+  ConstrainedFixture f(static_cast<int>(state.range(0)));
+  f.config.learner.hessian_precision = "single";
+  run_update_benchmark(state, f, &f.start_radius);
+  state.counters["update"] = f.update;
+}
+BENCHMARK(BM_FullUpdateConstrainedSingleHessian)
     ->Arg(1)
     ->Arg(2)
     ->Unit(benchmark::kMillisecond)

@@ -522,4 +522,39 @@ TEST(Blas, SyrkLowerAddIsTheSameForEveryThreadCount) {
   }
 }
 
+// The float32 syrk_lower_add: within its roundoff bound of the double one, |ΔC_ij| ≤
+// 4·√rows·2⁻²⁴·√(C_ii C_jj) (a float32 dot product of `rows` terms, with margin), on columns
+// whose scales span six decades as sensitivities to different layers do; bitwise the same for
+// every thread count.
+TEST(Blas, SingleSyrkLowerAddIsWithinItsRoundoffBound) {
+  use_single_threaded_blas();
+  const Index rows = 1200;
+  for (const int k : {5, 2 * kSyrkPanel + 37}) {
+    Rng rng(static_cast<std::uint64_t>(k), 3);
+    Matrix A(rows, k);
+    for (Index j = 0; j < k; ++j) {
+      const double scale = std::pow(10.0, rng.uniform(-3.0, 3.0));
+      for (Index i = 0; i < rows; ++i) A(i, j) = scale * rng.uniform(-1.0, 1.0);
+    }
+    Matrix exact = Matrix::Zero(k, k);
+    syrk_lower_add(A, 0.5, exact, 1);
+    const Eigen::MatrixXf Af = A.cast<float>();
+    Eigen::MatrixXf one = Eigen::MatrixXf::Zero(k, k);
+    syrk_lower_add(Af.data(), rows, k, Af.outerStride(), 0.5f, one.data(), one.outerStride(), 1);
+    const double tol = 4.0 * std::sqrt(static_cast<double>(rows)) * std::ldexp(1.0, -24);
+    double worst = 0;
+    for (Index j = 0; j < k; ++j)
+      for (Index i = j; i < k; ++i)
+        worst = std::max(worst, std::abs(one(i, j) - exact(i, j)) / std::sqrt(exact(i, i) * exact(j, j)));
+    EXPECT_LT(worst, tol) << "k = " << k;
+    EXPECT_GT(worst, 0.0);  // it is float32
+    for (const int threads : {2, 3}) {
+      Eigen::MatrixXf many = Eigen::MatrixXf::Zero(k, k);
+      syrk_lower_add(Af.data(), rows, k, Af.outerStride(), 0.5f, many.data(), many.outerStride(), threads);
+      EXPECT_EQ(std::memcmp(one.data(), many.data(), sizeof(float) * one.size()), 0)
+          << "k = " << k << ", threads = " << threads;
+    }
+  }
+}
+
 }  // namespace

@@ -33,7 +33,8 @@ TEST(AllocationCounter, CountsEigenAndStdAllocations) {
 /// the learner parallelizes dsyrk over fixed panels itself, so results do not depend on the
 /// thread count; OpenBLAS's threaded dsyrk also allocated a job table on every call).
 void expect_allocation_free_updates(int threads, double output_regularization,
-                                    const std::string& qp_form) {
+                                    const std::string& qp_form,
+                                    const std::string& hessian_precision = "double") {
   use_single_threaded_blas();
   quad::BenchmarkConfig cfg;
   cfg.task.horizon = 60;
@@ -41,6 +42,7 @@ void expect_allocation_free_updates(int threads, double output_regularization,
   cfg.learner.threads = threads;
   // 840 rows on 1859 parameters: "auto" would take the low-rank form; both forms are tested.
   cfg.learner.qp_form = qp_form;
+  cfg.learner.hessian_precision = hessian_precision;
   const quad::Benchmark b = quad::make_benchmark(cfg);
   UpdateProblem problem{b.nominal, b.policy, b.task, cfg.learner, b.waypoints->spread()};
   Learner learner(problem, 4);
@@ -68,6 +70,9 @@ TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateOneThread) {
 }
 TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) {
   expect_allocation_free_updates(2, 1.0, "dense");
+}
+TEST(UpdateAllocations, SteadyStateSingleHessianUpdateDoesNotAllocateTwoThreads) {
+  expect_allocation_free_updates(2, 1.0, "dense", "single");
 }
 TEST(UpdateAllocations, SteadyStateLowRankUpdateDoesNotAllocateOneThread) {
   expect_allocation_free_updates(1, 1.0, "low_rank");

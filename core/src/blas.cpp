@@ -8,6 +8,11 @@ void dsyrk_(const char* uplo, const char* trans, const int* n, const int* k, con
 void dgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k,
             const double* alpha, const double* a, const int* lda, const double* b, const int* ldb,
             const double* beta, double* c, const int* ldc);
+void ssyrk_(const char* uplo, const char* trans, const int* n, const int* k, const float* alpha,
+            const float* a, const int* lda, const float* beta, float* c, const int* ldc);
+void sgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k,
+            const float* alpha, const float* a, const int* lda, const float* b, const int* ldb,
+            const float* beta, float* c, const int* ldc);
 void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void dtrsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m,
             const int* n, const double* alpha, const double* a, const int* lda, double* b,
@@ -77,24 +82,46 @@ void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
                  threads);
 }
 
-void syrk_lower_add(const double* A_data, Index rows, Index cols, Index lda_in, double alpha,
-                    double* C_data, Index ldc_in, int threads) {
+namespace {
+// The BLAS-3 pair of each precision, so that one panel loop serves both.
+void syrk_call(const int* n, const int* k, const double* alpha, const double* a, const int* lda,
+               const double* beta, double* c, const int* ldc) {
+  dsyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
+}
+void syrk_call(const int* n, const int* k, const float* alpha, const float* a, const int* lda,
+               const float* beta, float* c, const int* ldc) {
+  ssyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
+}
+void gemm_tn_call(const int* m, const int* n, const int* k, const double* alpha, const double* a,
+                  const int* lda, const double* b, const int* ldb, const double* beta, double* c,
+                  const int* ldc) {
+  dgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+void gemm_tn_call(const int* m, const int* n, const int* k, const float* alpha, const float* a,
+                  const int* lda, const float* b, const int* ldb, const float* beta, float* c,
+                  const int* ldc) {
+  sgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+
+template <class Scalar>
+void panel_syrk_lower_add(const Scalar* A_data, Index rows, Index cols, Index lda_in, Scalar alpha,
+                          Scalar* C_data, Index ldc_in, int threads) {
   const int n = static_cast<int>(cols), k = static_cast<int>(rows);
   const int lda = static_cast<int>(lda_in), ldc = static_cast<int>(ldc_in);
-  const double beta = 1.0;
+  const Scalar beta = 1;
   if (n == 0 || k == 0) return;
-  // Column panel p of the lower triangle: its diagonal block by dsyrk, the block below it by
-  // dgemm. Each panel is one single-threaded BLAS call whatever thread runs it, so every entry
+  // Column panel p of the lower triangle: its diagonal block by ?syrk, the block below it by
+  // ?gemm. Each panel is one single-threaded BLAS call whatever thread runs it, so every entry
   // of C is summed in the same order for any thread count.
   const int panels = (n + kSyrkPanel - 1) / kSyrkPanel;
   auto panel = [&](int p) {
     const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, n - j0), below = n - j0 - w;
-    const double* Aj = A_data + static_cast<Index>(j0) * lda;
-    double* Cjj = C_data + static_cast<Index>(j0) * ldc + j0;
-    dsyrk_("L", "T", &w, &k, &alpha, Aj, &lda, &beta, Cjj, &ldc);
+    const Scalar* Aj = A_data + static_cast<Index>(j0) * lda;
+    Scalar* Cjj = C_data + static_cast<Index>(j0) * ldc + j0;
+    syrk_call(&w, &k, &alpha, Aj, &lda, &beta, Cjj, &ldc);
     if (below > 0)
-      dgemm_("T", "N", &below, &w, &k, &alpha, Aj + static_cast<Index>(w) * lda, &lda, Aj, &lda,
-             &beta, Cjj + w, &ldc);
+      gemm_tn_call(&below, &w, &k, &alpha, Aj + static_cast<Index>(w) * lda, &lda, Aj, &lda, &beta,
+                   Cjj + w, &ldc);
   };
   if (threads <= 1 || panels == 1) {
     for (int p = 0; p < panels; ++p) panel(p);
@@ -102,6 +129,17 @@ void syrk_lower_add(const double* A_data, Index rows, Index cols, Index lda_in, 
   }
 #pragma omp parallel for num_threads(std::min(threads, panels)) schedule(dynamic, 1)
   for (int p = 0; p < panels; ++p) panel(p);
+}
+}  // namespace
+
+void syrk_lower_add(const double* A, Index rows, Index cols, Index lda, double alpha, double* C,
+                    Index ldc, int threads) {
+  panel_syrk_lower_add(A, rows, cols, lda, alpha, C, ldc, threads);
+}
+
+void syrk_lower_add(const float* A, Index rows, Index cols, Index lda, float alpha, float* C,
+                    Index ldc, int threads) {
+  panel_syrk_lower_add(A, rows, cols, lda, alpha, C, ldc, threads);
 }
 
 }  // namespace hygipo

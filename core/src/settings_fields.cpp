@@ -102,6 +102,8 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
       {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters)",
        +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
+      {"hessian_precision", "", "precision of the dense form's cost Hessian products: double, or single (float32, about 2× faster, H within ~1e-6 relative)",
+       +[](S& s) -> std::string& { return s.hessian_precision; }, Range{}, {"double", "single"}},
   };
   return t;
 }

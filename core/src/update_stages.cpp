@@ -111,7 +111,14 @@ UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
   // When a batch of the expected size takes the dense form, its k × k buffers are made here,
   // once; otherwise the low-rank form's are sized at the first update (and a dense H only if
   // a larger batch needs it).
-  if (dense_form_expected(p, max_batch_size)) quadratic.H.setZero(k, k);
+  if (dense_form_expected(p, max_batch_size)) {
+    quadratic.H.setZero(k, k);
+    if (p.settings.hessian_precision == "single") {
+      const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
+      hessian_single.setZero(k, k);
+      weighted_cost_rows_single.resize(p.task.horizon * cost_states, k);
+    }
+  }
   quadratic.g.setZero(k);
   lb.resize(k);
   ub.resize(k);
@@ -176,12 +183,17 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const Index cost_rows = static_cast<Index>(B) * N * nc;
   const Index all_rows = quadratic_rows(p, B, nc);
   q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
+  const bool single = !q.low_rank && p.settings.hessian_precision == "single";
   if (q.low_rank) {
     q.cost_rows = cost_rows;
     if (q.rows.rows() != all_rows || q.rows.cols() != k) q.rows.resize(all_rows, k);
   } else {
     if (q.H.rows() != k) q.H.resize(k, k);
     q.H.setZero();
+    if (single) {
+      if (ws.hessian_single.rows() != k) ws.hessian_single.resize(k, k);
+      ws.hessian_single.setZero();
+    }
   }
   q.g.setZero();
   q.c0 = 0;
@@ -216,8 +228,14 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
             B;
     if (q.low_rank)
       q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * ws.weighted_cost_rows;
-    else
+    else if (single) {
+      ws.weighted_cost_rows_single = ws.weighted_cost_rows.cast<float>();
+      const Eigen::MatrixXf& Af = ws.weighted_cost_rows_single;
+      syrk_lower_add(Af.data(), Af.rows(), Af.cols(), Af.outerStride(), static_cast<float>(scale),
+                     ws.hessian_single.data(), ws.hessian_single.outerStride(), p.settings.threads);
+    } else {
       syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
+    }
     q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
 
     // State rows (x_1 … x_N) and input rows (u_0 … u_{N−1}).
@@ -232,6 +250,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
                         task.input_upper, q.blocks[block++]);
     }
   }
+  if (single) q.H.triangularView<Eigen::Lower>() = ws.hessian_single.cast<double>();
   if (!q.low_rank) q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
 }
 

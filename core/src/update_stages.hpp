@@ -54,6 +54,8 @@ struct UpdateWorkspace {
   std::vector<LinearizationTimings> timings;
   // Quadratic model building (one rollout at a time).
   Matrix weighted_cost_rows;  ///< √w ⊙ M_θ cost rows of one rollout: (N·|cost|) × k
+  Eigen::MatrixXf weighted_cost_rows_single;  ///< the same in float32 (hessian_precision single)
+  Eigen::MatrixXf hessian_single;              ///< lower triangle of H in float32 (same)
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
   Vector cost_row_weight;     ///< √w per cost row: N·|cost|
   Vector cost_shift, constraint_shift, input_shift;

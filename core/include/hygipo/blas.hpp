@@ -18,6 +18,11 @@ void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads = 1);
 /// cols × cols with leading dimension ldc (blocks of larger buffers).
 void syrk_lower_add(const double* A, Index rows, Index cols, Index lda, double alpha, double* C,
                     Index ldc, int threads);
+/// The same in single precision (OpenBLAS ssyrk/sgemm, the same fixed panels): about twice the
+/// double rate; each entry is a float32 sum, so it differs from the double one by about
+/// √rows · 2⁻²⁴ of √(C_ii C_jj) (LearnerSettings::hessian_precision).
+void syrk_lower_add(const float* A, Index rows, Index cols, Index lda, float alpha, float* C,
+                    Index ldc, int threads);
 /// A = LLᵀ in place (LAPACK dpotrf): on success the lower triangle of A holds L, the strict
 /// upper triangle is left as it was. False when A is not square or not (numerically) positive
 /// definite. Unlike Eigen's blocked LLT for large A, it takes no heap memory: OpenBLAS packs into

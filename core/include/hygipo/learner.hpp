@@ -46,6 +46,10 @@ struct LearnerSettings {
   /// "auto" (low-rank when the cost and damping rows number at most the parameters;
   /// docs/algorithm.md, "Low-rank form").
   std::string qp_form = "auto";
+  /// Precision of the dense form's cost Hessian H = (2/B) Σ JᵀJ: "double", or "single" (the
+  /// products in float32 at about twice the rate, H then differs by about √(N·|cost|)·2⁻²⁴
+  /// relative to √(H_ii H_jj); gradient, damping and QP stay double; docs/algorithm.md).
+  std::string hessian_precision = "double";
   int threads = 1;  ///< OpenMP threads of the update's parallel loops
   /// Throws SettingError naming the field (nested fields as "trust_region.min_radius").
   void validate() const;
