@@ -367,6 +367,83 @@ TEST(GenericCore, OutputRegularizationKeepsThePolicyOutputsInPlace) {
   EXPECT_LT(change[1], 0.3 * change[0]) << change[0] << " vs " << change[1];
 }
 
+// Output anchors: the function-space damping also at the states of an earlier batch (flown to
+// other references, each state with its own reference) keeps the outputs there in place far
+// better than the damping over this batch alone, the step still lowers the predicted cost,
+// and the dense and low-rank forms agree with anchors too.
+TEST(GenericCore, OutputAnchorsKeepTheOutputsWhereEarlierBatchesFlew) {
+  Scenario s;
+  Rng rng(8, 0), anchor_rng(9, 0);
+  const Vector theta0 = s.policy->initial_parameters(rng) * 2.0;
+  const auto batch = scattered_batch(s, theta0, 0.0);
+  ModelRealSystem real(s.real_model);
+  std::vector<Trajectory> earlier;
+  for (int b = 0; b < 4; ++b)
+    earlier.push_back(real.rollout(*s.policy, theta0, s.task.initial_state, s.refs->sample(anchor_rng),
+                                   s.task.horizon));
+  OutputAnchors anchors;
+  anchors.add_batch(earlier, s.task.horizon, 1);
+  ASSERT_EQ(anchors.size(), 4u * 10u);  // every N/10-th state of 4 rollouts
+  // Output change per unit step at the anchors' own (state, reference) pairs.
+  auto anchor_change = [&](const Vector& theta) {
+    auto data = s.policy->make_data();
+    Vector u0(s.policy->output_dim()), u1(s.policy->output_dim());
+    double sum = 0;
+    for (std::size_t a = 0; a < anchors.size(); ++a) {
+      s.policy->evaluate(anchors.states[a], anchors.references[a], theta0, *data, u0);
+      s.policy->evaluate(anchors.states[a], anchors.references[a], theta, *data, u1);
+      sum += (u1 - u0).norm();
+    }
+    return sum / static_cast<double>(anchors.size()) / (theta - theta0).norm();
+  };
+  s.learner.output_regularization = 30.0;
+  const OutputAnchors none;
+  double change[2];
+  Vector with_anchors;
+  for (int k = 0; k < 2; ++k) {
+    Learner learner(problem(s), 4);
+    Vector theta = theta0;
+    UpdateSummary rec;
+    learner.update(batch, k == 0 ? none : anchors, theta, rec);
+    ASSERT_EQ(rec.final_attempt().qp_status, QpStatus::Solved);
+    EXPECT_LT(rec.final_attempt().predicted_cost, rec.measured_cost);
+    ASSERT_GT((theta - theta0).norm(), 0.0);
+    change[k] = anchor_change(theta);
+    if (k == 1) with_anchors = theta;
+  }
+  EXPECT_LT(change[1], 0.5 * change[0]) << change[0] << " vs " << change[1];
+  s.learner.qp_form = "low_rank";
+  Learner low_rank(problem(s), 4);
+  Vector theta = theta0;
+  UpdateSummary rec;
+  low_rank.update(batch, anchors, theta, rec);
+  EXPECT_TRUE(rec.low_rank_qp);
+  EXPECT_LT((theta - with_anchors).lpNorm<Eigen::Infinity>(), 1e-7 * (with_anchors - theta0).lpNorm<Eigen::Infinity>());
+}
+
+// The anchors' window: the pairs of the last `max_batches` batches, oldest first.
+TEST(GenericCore, OutputAnchorsKeepTheLastBatches) {
+  Scenario s;
+  Rng rng(3, 0);
+  const Vector theta0 = s.policy->initial_parameters(rng);
+  ModelRealSystem real(s.real_model);
+  std::vector<std::vector<Trajectory>> batches(3);
+  for (int b = 0; b < 3; ++b)
+    for (int r = 0; r <= b; ++r)  // batch b has b + 1 rollouts
+      batches[b].push_back(real.rollout(*s.policy, theta0, s.task.initial_state, s.refs->sample(rng), s.task.horizon));
+  OutputAnchors a;
+  for (const auto& b : batches) a.add_batch(b, s.task.horizon, 2);
+  EXPECT_EQ(a.batch_pairs, (std::vector<int>{20, 30}));
+  ASSERT_EQ(a.size(), 50u);
+  EXPECT_EQ(a.references.size(), 50u);
+  EXPECT_EQ(a.states.front(), batches[1][0].states.col(0));
+  EXPECT_EQ(a.references.front(), batches[1][0].reference);
+  EXPECT_EQ(a.states.back(), batches[2][2].states.col(s.task.horizon - s.task.horizon / 10));
+  a.add_batch(batches[0], s.task.horizon, 0);
+  EXPECT_EQ(a.size(), 0u);
+  EXPECT_TRUE(a.batch_pairs.empty());
+}
+
 // The low-rank form (learner.qp_form "low_rank": H = D + AᵀA kept as its rows) is the same
 // update as the dense form: the same attempts, predicted costs and step, with the state rows
 // and with the function-space damping rows appended to A.

@@ -54,6 +54,11 @@ TrialState distinct_state() {
   s.test_references = {(Vector(2) << 0.5, 0.75).finished(), (Vector(2) << 1.5, 2.5).finished()};
   s.consecutive_failures = 4;
   s.trust_radius = 0.0371;
+  s.anchors.states = {(Vector(3) << 1.5, -2.25, 1e-300).finished(), (Vector(3) << 0.1, 0.2, 0.3).finished(),
+                      (Vector(3) << -7.0, 8.0, 9.5).finished()};
+  s.anchors.references = {(Vector(2) << 0.5, 0.6).finished(), (Vector(2) << 0.7, 0.8).finished(),
+                          (Vector(2) << 0.9, 1.0).finished()};
+  s.anchors.batch_pairs = {1, 2};
   double next = 1.0;  // every real field gets its own value
   int count = 1;
   for (int u = 0; u < 2; ++u) {
@@ -100,6 +105,9 @@ TEST(Formats, CheckpointRoundTripsEveryStoredField) {
     EXPECT_EQ(r.baseline.rollouts[i].inputs, s.baseline.rollouts[i].inputs);
     EXPECT_EQ(r.baseline.rollouts[i].reference, s.baseline.references[s.baseline.positions[i]]);
   }
+  EXPECT_EQ(r.anchors.states, s.anchors.states);  // bitwise
+  EXPECT_EQ(r.anchors.references, s.anchors.references);
+  EXPECT_EQ(r.anchors.batch_pairs, s.anchors.batch_pairs);
   EXPECT_EQ(r.history[1].realized_check, RealizedCheck::Increased);
   ASSERT_EQ(r.history[1].update_summary.attempts.size(), 2u);
   EXPECT_EQ(r.history[1].update_summary.attempts[1].outcome, AttemptOutcome::HybridViolatesConstraints);
@@ -136,6 +144,7 @@ TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
       {"termination", "done"},
       {"history", json::array()},
       {"baseline", json::array()},
+      {"output_anchors", json::array()},
   };
   for (const auto& c : cases) {
     json j = good;
@@ -153,6 +162,17 @@ TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
   j = good;
   j["history"][1]["attempts"][0]["ratio"] = "x";
   EXPECT_NE(load_error(j).find("history[1].attempts[0].ratio"), std::string::npos) << load_error(j);
+  j = good;
+  j["output_anchors"]["batch_pairs"] = json::array({1, 1});  // 2 pairs for 3 states
+  EXPECT_NE(load_error(j).find("output_anchors.batch_pairs"), std::string::npos) << load_error(j);
+  j = good;
+  j["output_anchors"]["references"][2] = json::array({1.0});
+  EXPECT_NE(load_error(j).find("output_anchors[2]"), std::string::npos) << load_error(j);
+  j = good;  // a version-4 checkpoint (before anchors) is read with none
+  j["version"] = 4;
+  j.erase("output_anchors");
+  EXPECT_EQ(load_error(j), "");
+  EXPECT_EQ(io::trial_state_from_json(j, "v4").anchors.size(), 0u);
   j = good;
   j["baseline"]["rollouts"][1]["position"] = 7;  // beyond the batch
   EXPECT_NE(load_error(j).find("baseline.rollouts[1].position"), std::string::npos) << load_error(j);

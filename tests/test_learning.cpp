@@ -145,8 +145,10 @@ TEST(QuadLearning, SingleHessianStepIsWithinThePerturbationBound) {
 TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   const ScratchDir scratch("resume");
   const fs::path& base = scratch.base;
-  // A small run that still exercises every piece of learner state (θ, previous θ, radius, RNG).
-  const std::string common = scratch.config(R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4}})") +
+  // A small run that still exercises every piece of learner state (θ, previous θ, radius, RNG,
+  // output anchors: a window of 2 batches, so that one is dropped in the third update).
+  const std::string common = scratch.config(R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4},
+      "learner": {"output_regularization": 1.0, "output_anchor_batches": 2}})") +
                              " --threads 2 --no-plots --quiet --seed 5";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);

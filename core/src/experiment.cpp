@@ -189,8 +189,14 @@ std::vector<Trajectory> TrialRunner::training_batch(TrialState& s, IterationMetr
 
 void TrialRunner::step_from(const std::vector<Trajectory>& batch, TrialState& s, UpdateSummary& u) {
   const Vector before = s.theta;
-  learner_.update(batch, s.theta, u);
+  learner_.update(batch, s.anchors, s.theta, u);
   if (u.accepted()) s.previous_theta = before;
+}
+
+void TrialRunner::remember_anchors(const std::vector<Trajectory>& batch, TrialState& s) const {
+  const LearnerSettings& l = learner_.problem().settings;
+  if (l.output_regularization > 0 && l.output_anchor_batches > 0)
+    s.anchors.add_batch(batch, task_.horizon, l.output_anchor_batches);
 }
 
 void TrialRunner::plain_update(TrialState& s, IterationMetrics& m) {
@@ -213,6 +219,7 @@ void TrialRunner::plain_update(TrialState& s, IterationMetrics& m) {
     u.outcome = UpdateOutcome::AllDiverged;
   } else {
     step_from(usable, s, u);
+    remember_anchors(usable, s);
   }
 }
 
@@ -357,6 +364,7 @@ void TrialRunner::checked_update(TrialState& s, IterationMetrics& m) {
   m.learning_cost = cost / static_cast<double>(batch.rollouts.size());
   s.baseline = std::move(batch);
   step_from(s.baseline.rollouts, s, u);
+  remember_anchors(s.baseline.rollouts, s);
 }
 
 void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {

@@ -1,9 +1,11 @@
 #include "hygipo/learner.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 
 #include "hygipo/blas.hpp"
 #include "hygipo/settings_fields.hpp"
@@ -57,10 +59,58 @@ Learner::Learner(UpdateProblem problem, int max_batch_size)
 
 Learner::~Learner() = default;
 
+int output_pair_stride(int horizon) { return std::max(1, horizon / 10); }
+
+void OutputAnchors::add_batch(const std::vector<Trajectory>& batch, int horizon, int max_batches) {
+  if (max_batches <= 0) {
+    *this = OutputAnchors{};
+    return;
+  }
+  const int stride = output_pair_stride(horizon);
+  int added = 0;
+  for (const Trajectory& tr : batch)
+    for (int t = 0; t < horizon; t += stride) {
+      states.push_back(tr.states.col(t));
+      references.push_back(tr.reference);
+      ++added;
+    }
+  batch_pairs.push_back(added);
+  if (static_cast<int>(batch_pairs.size()) > max_batches) {
+    const auto batches = batch_pairs.size() - static_cast<std::size_t>(max_batches);
+    std::ptrdiff_t pairs = 0;
+    for (std::size_t b = 0; b < batches; ++b) pairs += batch_pairs[b];
+    states.erase(states.begin(), states.begin() + pairs);
+    references.erase(references.begin(), references.begin() + pairs);
+    batch_pairs.erase(batch_pairs.begin(), batch_pairs.begin() + static_cast<std::ptrdiff_t>(batches));
+  }
+}
+
 UpdateSummary Learner::update(const std::vector<Trajectory>& batch, Vector& theta) {
   UpdateSummary s;
   update(batch, theta, s);
   return s;
+}
+
+void Learner::update(const std::vector<Trajectory>& batch, const OutputAnchors& anchors,
+                     Vector& theta, UpdateSummary& out) {
+  const Policy& policy = *problem_.policy;
+  if (anchors.references.size() != anchors.size())
+    throw std::invalid_argument("Learner::update: anchors hold " + std::to_string(anchors.size()) +
+                                " states but " + std::to_string(anchors.references.size()) + " references");
+  for (std::size_t a = 0; a < anchors.size(); ++a)
+    if (anchors.states[a].size() != policy.state_dim() ||
+        anchors.references[a].size() != policy.reference_dim() || !anchors.states[a].allFinite() ||
+        !anchors.references[a].allFinite())
+      throw std::invalid_argument("Learner::update: anchor " + std::to_string(a) +
+                                  " is not a finite state and reference of the policy's sizes");
+  ws_->anchors = &anchors;
+  try {
+    update(batch, theta, out);
+  } catch (...) {
+    ws_->anchors = nullptr;
+    throw;
+  }
+  ws_->anchors = nullptr;
 }
 
 void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, UpdateSummary& rec) {

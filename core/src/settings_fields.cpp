@@ -104,6 +104,8 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
       {"hessian_precision", "", "precision of the dense form's cost Hessian products: double, or single (float32, about 2× faster, H within ~1e-6 relative)",
        +[](S& s) -> std::string& { return s.hessian_precision; }, Range{}, {"double", "single"}},
+      {"output_anchor_batches", "", "function-space damping also at the measured states of up to this many earlier batches, each with its own reference (0: this batch only)",
+       +[](S& s) -> int& { return s.output_anchor_batches; }, Range{0, 1000000}},
   };
   return t;
 }

@@ -42,26 +42,29 @@ PolicyScratch make_scratch(const Policy& policy) {
   return s;
 }
 
-/// Function-space damping pairs: a measured state every output_pair_stride steps of every
-/// rollout (output_jacobians), S = output_pairs of them per batch.
-int output_pair_stride(const UpdateProblem& p) { return std::max(1, p.task.horizon / 10); }
+/// Function-space damping pairs of a batch: a measured state every output_pair_stride steps of
+/// every rollout (output_jacobians), output_pairs of them per batch.
 Index output_pairs(const UpdateProblem& p, Index batch_size) {
-  const int stride = output_pair_stride(p);
+  const int stride = output_pair_stride(p.task.horizon);
   return batch_size * ((p.task.horizon + stride - 1) / stride);
 }
+/// The anchors' pairs the update uses (none without function-space damping).
+Index anchor_pairs(const UpdateProblem& p, const OutputAnchors* anchors) {
+  return anchors && p.settings.output_regularization > 0 ? static_cast<Index>(anchors->size()) : 0;
+}
 
-/// Rows of the quadratic's factor A for a batch of `batch_size`: cost rows plus the
-/// function-space damping rows (the count use_low_rank_form decides on).
-Index quadratic_rows(const UpdateProblem& p, Index batch_size, Index cost_states) {
+/// Rows of the quadratic's factor A for a batch of `batch_size` and `anchors` pairs: cost rows
+/// plus the function-space damping rows (the count use_low_rank_form decides on).
+Index quadratic_rows(const UpdateProblem& p, Index batch_size, Index cost_states, Index anchors) {
   const Index damping_rows = p.settings.output_regularization > 0
-                                 ? output_pairs(p, batch_size) * p.policy->output_dim()
+                                 ? (output_pairs(p, batch_size) + anchors) * p.policy->output_dim()
                                  : 0;
   return batch_size * p.task.horizon * cost_states + damping_rows;
 }
 
 bool dense_form_expected(const UpdateProblem& p, int batch_size) {
   const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
-  return !use_low_rank_form(p.settings.qp_form, quadratic_rows(p, batch_size, cost_states),
+  return !use_low_rank_form(p.settings.qp_form, quadratic_rows(p, batch_size, cost_states, 0),
                             p.policy->num_params());
 }
 
@@ -181,7 +184,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   QuadraticModel& q = ws.quadratic;
   const Index k = p.policy->num_params();
   const Index cost_rows = static_cast<Index>(B) * N * nc;
-  const Index all_rows = quadratic_rows(p, B, nc);
+  const Index all_rows = quadratic_rows(p, B, nc, anchor_pairs(p, ws.anchors));
   q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   const bool single = !q.low_rank && p.settings.hessian_precision == "single";
   if (q.low_rank) {
@@ -257,16 +260,18 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
 namespace {
 /// J_j = ∂h/∂θ at S pairs (x_j, r_j), stacked into ws.output_jacobians: measured states every
 /// `stride` steps of every rollout (rollout-major), each paired with the next reference of the
-/// list [regularization references, the batch's references] in turn. Returns S.
+/// list [regularization references, the batch's references] in turn, then the anchors' pairs
+/// (oldest first). Returns S.
 Index output_jacobians(const UpdateProblem& p, const std::vector<Trajectory>& batch,
                        const Vector& theta, UpdateWorkspace& ws) {
   const Policy& policy = *p.policy;
   const auto B = static_cast<Index>(batch.size());
   const auto R0 = static_cast<Index>(p.regularization_references.size());
   const Index R = R0 + B;
-  const int N = p.task.horizon, stride = output_pair_stride(p);
+  const int N = p.task.horizon, stride = output_pair_stride(N);
   const Index per_rollout = (N + stride - 1) / stride;
-  const Index S = output_pairs(p, B);
+  const Index batch_pairs = output_pairs(p, B);
+  const Index S = batch_pairs + anchor_pairs(p, ws.anchors);
   const int m = policy.output_dim(), k = policy.num_params();
   ws.output_jacobians.resize(m * S, k);
   const int threads = p.settings.threads;
@@ -275,6 +280,13 @@ Index output_jacobians(const UpdateProblem& p, const std::vector<Trajectory>& ba
     PolicyScratch& s = ws.thread_scratch[thread];
     const Index begin = S * thread / threads, end = S * (thread + 1) / threads;
     for (Index j = begin; j < end; ++j) {
+      if (j >= batch_pairs) {
+        const auto a = static_cast<std::size_t>(j - batch_pairs);
+        policy.jacobians(ws.anchors->states[a], ws.anchors->references[a], theta, *s.data, s.u,
+                         s.du_dx, s.du_dtheta);
+        ws.output_jacobians.middleRows(m * j, m) = s.du_dtheta;
+        continue;
+      }
       const Trajectory& tr = batch[j / per_rollout];
       const Index t = (j % per_rollout) * stride;
       const Index r = j % R;

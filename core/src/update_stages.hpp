@@ -63,6 +63,7 @@ struct UpdateWorkspace {
   QuadraticModel quadratic;
   // Function-space damping.
   Matrix output_jacobians;    ///< stacked ∂h/∂θ at the sampled (state, reference) pairs
+  const OutputAnchors* anchors = nullptr;  ///< the current update's anchors (null: none)
   Matrix output_metric;       ///< G, k × k
   std::vector<PolicyScratch> thread_scratch;  ///< one per OpenMP thread
   // QP and step.

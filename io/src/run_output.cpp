@@ -371,6 +371,42 @@ MeasuredBatch batch_from_json(const json& j, const std::string& source) {
   }
   return b;
 }
+json anchors_to_json(const OutputAnchors& a) {
+  json j;
+  j["states"] = json::array();
+  for (const Vector& x : a.states) j["states"].push_back(vec(x));
+  j["references"] = json::array();
+  for (const Vector& r : a.references) j["references"].push_back(vec(r));
+  j["batch_pairs"] = a.batch_pairs;
+  return j;
+}
+
+OutputAnchors anchors_from_json(const json& j, const std::string& source) {
+  OutputAnchors a;
+  if (!j.is_object()) bad(source, "output_anchors", "must be an object");
+  const auto st = j.find("states"), refs = j.find("references"), counts = j.find("batch_pairs");
+  if (st == j.end() || !st->is_array()) bad(source, "output_anchors.states", "must be an array");
+  if (refs == j.end() || !refs->is_array() || refs->size() != st->size())
+    bad(source, "output_anchors.references", "must be an array as long as output_anchors.states");
+  if (counts == j.end() || !counts->is_array()) bad(source, "output_anchors.batch_pairs", "must be an array");
+  for (std::size_t i = 0; i < st->size(); ++i) {
+    const std::string at = "[" + std::to_string(i) + "]";
+    a.states.push_back(to_finite_vec((*st)[i], source, "output_anchors.states" + at));
+    a.references.push_back(to_finite_vec((*refs)[i], source, "output_anchors.references" + at));
+    if (a.states.back().size() != a.states.front().size() || a.states.back().size() == 0 ||
+        a.references.back().size() != a.references.front().size() || a.references.back().size() == 0)
+      bad(source, "output_anchors" + at, "must have a state and a reference as long as the first's");
+  }
+  std::size_t total = 0;
+  for (std::size_t i = 0; i < counts->size(); ++i) {
+    a.batch_pairs.push_back(static_cast<int>(
+        to_count((*counts)[i], source, "output_anchors.batch_pairs[" + std::to_string(i) + "]")));
+    total += static_cast<std::size_t>(a.batch_pairs.back());
+  }
+  if (total != a.states.size())
+    bad(source, "output_anchors.batch_pairs", "must add up to the number of anchor states");
+  return a;
+}
 }  // namespace
 
 json trial_state_to_json(const TrialState& s) {
@@ -384,6 +420,7 @@ json trial_state_to_json(const TrialState& s) {
   j["theta"] = vec(s.theta);
   j["previous_theta"] = vec(s.previous_theta);
   j["baseline"] = batch_to_json(s.baseline);
+  j["output_anchors"] = anchors_to_json(s.anchors);
   j["training_rng"] = s.training_rng.state();
   j["consecutive_failures"] = s.consecutive_failures;
   j["trust_radius"] = num(s.trust_radius);
@@ -404,14 +441,17 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
   if (!j.is_object() || format == j.end() || !format->is_string() || *format != "hygipo-checkpoint")
     bad(source, "the file", "is not a hygipo checkpoint");
   const auto version = j.find("version");
-  if (version == j.end() || !version->is_number_integer() || *version != kCheckpointVersion)
+  // Version 4 is version 5 without output anchors (it predates them, so its runs had none).
+  if (version == j.end() || !version->is_number_integer() ||
+      (*version != kCheckpointVersion && *version != 4))
     throw InputError("checkpoint " + source + ": format version " +
                      (version == j.end() ? std::string("(none)") : version->dump()) +
-                     ", this hygipo reads version " + std::to_string(kCheckpointVersion) +
+                     ", this hygipo reads versions 4 and " + std::to_string(kCheckpointVersion) +
                      " only (version 1 held options that were removed, version 2 counted "
                      "undelivered test rollouts as diverged, version 3 had no realized-check "
                      "baseline); start a new run, or "
                      "finish this one with the hygipo that wrote it");
+  const bool has_anchors = *version == kCheckpointVersion;
   auto at = [&](const char* key) -> const json& {
     const auto it = j.find(key);
     if (it == j.end()) bad(source, key, "is missing");
@@ -431,6 +471,7 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
   if (s.previous_theta.size() != 0 && s.previous_theta.size() != s.theta.size())
     bad(source, "previous_theta", "must be empty or as long as theta");
   s.baseline = batch_from_json(at("baseline"), source);
+  if (has_anchors) s.anchors = anchors_from_json(at("output_anchors"), source);
   const json& rng = at("training_rng");
   if (!rng.is_array() || rng.size() != 4) bad(source, "training_rng", "must be an array of 4 integers");
   Rng::State st{};

@@ -88,6 +88,9 @@ struct TrialState {
   int consecutive_failures = 0;
   double trust_radius = 0;        ///< the TrustRegion's δ for the next update
   std::vector<IterationMetrics> history;
+  /// The function-space damping's pairs from earlier batches (LearnerSettings::
+  /// output_anchor_batches; empty when off): every usable batch a step was computed from.
+  OutputAnchors anchors;
 
   bool finished() const { return termination != TrialTermination::Running; }
   /// One line for a person: why the trial stopped early (empty when it did not).
@@ -137,6 +140,8 @@ class TrialRunner {
   void checked_update(TrialState& s, IterationMetrics& m);
   /// Learner step from `batch` measured at s.theta; on acceptance s.previous_theta = old θ.
   void step_from(const std::vector<Trajectory>& batch, TrialState& s, UpdateSummary& u);
+  /// After a step from a newly measured batch: its pairs join s.anchors (when anchors are on).
+  void remember_anchors(const std::vector<Trajectory>& batch, TrialState& s) const;
   /// Flies θ at the given batch positions, booking failures and divergences in m.
   std::vector<Trajectory> fly_positions(const Vector& theta, const std::vector<Vector>& refs,
                                         const std::vector<int>& positions, std::uint64_t seed_base,

@@ -50,9 +50,32 @@ struct LearnerSettings {
   /// products in float32 at about twice the rate, H then differs by about √(N·|cost|)·2⁻²⁴
   /// relative to √(H_ii H_jj); gradient, damping and QP stay double; docs/algorithm.md).
   std::string hessian_precision = "double";
+  /// Function-space damping also at the measured states of up to this many earlier batches,
+  /// each state with its own rollout's reference (OutputAnchors), so that a step keeps the
+  /// outputs where earlier rollouts flew and not only where this batch did. 0: this batch only.
+  /// Needs output_regularization > 0.
+  int output_anchor_batches = 0;
   int threads = 1;  ///< OpenMP threads of the update's parallel loops
   /// Throws SettingError naming the field (nested fields as "trust_region.min_radius").
   void validate() const;
+};
+
+/// The function-space damping takes every output_pair_stride(N)-th measured state of a rollout
+/// of horizon N (max(1, N/10)): the batch's own pairs and the anchors' alike.
+int output_pair_stride(int horizon);
+
+/// Measured (state, reference) pairs of earlier batches at which the function-space damping
+/// also holds the policy's outputs in place (LearnerSettings::output_anchor_batches): every
+/// output_pair_stride-th state of each usable rollout, with that rollout's reference. The
+/// trial keeps them (and saves them in its checkpoint); the learner only reads them.
+struct OutputAnchors {
+  std::vector<Vector> states;
+  std::vector<Vector> references;
+  std::vector<int> batch_pairs;  ///< pairs each batch contributed, oldest first
+  std::size_t size() const { return states.size(); }
+  /// Appends the pairs of `batch` (rollouts of `horizon` steps) and forgets the oldest batches
+  /// beyond `max_batches` (0: keeps nothing).
+  void add_batch(const std::vector<Trajectory>& batch, int horizon, int max_batches);
 };
 
 /// Whether an update whose quadratic has `rows` rows (cost and damping rows) on k parameters
@@ -103,6 +126,10 @@ class Learner {
   /// Computes a step from `batch` (all finite, measured with θ = theta), applies it to theta
   /// and describes it in `out` (cleared first; its attempts' capacity is reused).
   void update(const std::vector<Trajectory>& batch, Vector& theta, UpdateSummary& out);
+  /// The same with the function-space damping also at `anchors` (pairs of earlier batches;
+  /// used when output_regularization > 0).
+  void update(const std::vector<Trajectory>& batch, const OutputAnchors& anchors, Vector& theta,
+              UpdateSummary& out);
   UpdateSummary update(const std::vector<Trajectory>& batch, Vector& theta);
 
   /// Called after every QP solve (e.g. `hygipo train --export-qp`); empty: none.
