@@ -25,6 +25,16 @@ add_library(hygipo::OpenBLAS UNKNOWN IMPORTED)
 set_target_properties(hygipo::OpenBLAS PROPERTIES IMPORTED_LOCATION "${OPENBLAS_LIBRARY}")
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# No floating-point contraction (a*b + c fused into one FMA where the compiler chooses): with it,
+# GCC's default for GNU C++, whether a product is fused depends on inlining and scheduling, which
+# change with code that is unrelated to the arithmetic. A template instantiated in two
+# translation units (Eigen's product kernels) then compiles to different roundings in each, and
+# the linker keeps whichever copy it meets first, so an edit to one file moved results of
+# another at roundoff (docs/benchmarks.md, "Session 12"). Without contraction the rounding of
+# every scalar expression is the one the source states; Eigen's explicit FMA packets (pmadd) are
+# unaffected. It is part of the package's interface below for the same reason.
+set(HYGIPO_FP_FLAGS -ffp-contract=off)
+add_compile_options(${HYGIPO_FP_FLAGS})
 if(HYGIPO_NATIVE)
   add_compile_options(-march=native)
 endif()
@@ -205,6 +215,9 @@ target_compile_features(hygipo_core INTERFACE cxx_std_20)
 if(HYGIPO_NATIVE)
   target_compile_options(hygipo_core INTERFACE $<INSTALL_INTERFACE:-march=native>)
 endif()
+# A consumer that instantiates the same Eigen templates with contraction would otherwise hand
+# the linker a differently rounded copy of a kernel that hygipo_core also calls.
+target_compile_options(hygipo_core INTERFACE "$<INSTALL_INTERFACE:${HYGIPO_FP_FLAGS}>")
 # A sanitized static library needs the sanitizer runtimes at the consumer's link, and the
 # consumer's compile needs -fsanitize=address too: under __SANITIZE_ADDRESS__ Eigen stops
 # trusting glibc's 16-byte malloc alignment and switches to its own aligned allocator, the same

@@ -542,6 +542,19 @@ TEST(TrustRegion, SettingErrorsNameTheField) {
   }
 }
 
+// The build compiles without floating-point contraction (CMakeLists.txt, HYGIPO_FP_FLAGS), so
+// that a*b + c rounds twice wherever it is written and results do not depend on inlining. With
+// a = 1 + 2⁻³⁰, b = 1 − 2⁻³⁰, c = −1: ab = 1 − 2⁻⁶⁰ rounds to 1, so a*b + c is 0, while a fused
+// multiply-add gives −2⁻⁶⁰ exactly (the second expectation shows the test can tell them apart).
+namespace {
+double product_plus(double a, double b, double c) { return a * b + c; }
+}  // namespace
+TEST(Build, FloatingPointExpressionsAreNotContracted) {
+  volatile double a = 1 + std::ldexp(1.0, -30), b = 1 - std::ldexp(1.0, -30), c = -1;
+  EXPECT_EQ(product_plus(a, b, c), 0.0);
+  EXPECT_EQ(std::fma(double{a}, double{b}, double{c}), -std::ldexp(1.0, -60));
+}
+
 // syrk_lower_add: the lower triangle of C + alpha·AᵀA, bitwise the same for every thread count
 // (fixed panels, issue 10 #17), on sizes that are and are not multiples of the panel width.
 // The blocked Cholesky of the low-rank form's Newton systems: L Lᵀ = A, the strict upper
