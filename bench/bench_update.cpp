@@ -135,6 +135,31 @@ BENCHMARK(BM_FullUpdateConstrained)
     ->UseRealTime()
     ->MinTime(3);
 
+/// The lifted recursion alone on one rollout of the paper fixture (400 steps, 1859 parameters,
+/// the task's rows), workspace and outputs reused as in training, one thread; argument 0 =
+/// the blocked kernel, 1 = the reference Eigen products, so one run gives their ratio.
+void BM_LiftedRecursion(benchmark::State& state) {
+  const Fixture f(1);
+  const RecursionKernel kernel = state.range(0) == 0 ? RecursionKernel::blocked : RecursionKernel::reference;
+  const Linearizer linearizer(*f.bench.nominal, *f.bench.policy, SensitivityRows::for_task(f.bench.task), kernel);
+  LinearizationWorkspace ws(*f.bench.nominal, *f.bench.policy);
+  LiftedSensitivities lifted;
+  Matrix residuals;
+  linearizer.compute(f.batch[0], f.theta, ws, lifted, residuals);
+  double jacobians = 0, recursion = 0;
+  for (auto _ : state) {
+    const LinearizationTimings t = linearizer.compute(f.batch[0], f.theta, ws, lifted, residuals);
+    jacobians += t.jacobians_seconds;
+    recursion += t.recursion_seconds;
+    benchmark::DoNotOptimize(lifted.cost_theta.data());
+  }
+  const double it = static_cast<double>(state.iterations());
+  state.counters["blocked"] = linearizer.uses_blocked_kernel();
+  state.counters["jacobians_s"] = jacobians / it;
+  state.counters["recursion_s"] = recursion / it;
+}
+BENCHMARK(BM_LiftedRecursion)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
+
 /// The same two fixtures with `learner.hessian_precision` "single" (the float32 cost Hessian),
 /// so that one run gives the ratio against the double ones above. The constrained fixture's
 /// update is chosen by the double learner, so both time the same update.

@@ -127,3 +127,69 @@ TEST(LiftedSensitivities, GenericSystemPredictionIsSecondOrderAccurate) {
 }
 
 }  // namespace
+
+namespace {
+using namespace hygipo;
+
+/// Largest |blocked − reference| over the lifted matrices, relative to the largest entry.
+double kernel_difference(const NominalModel& model, const Policy& policy, const SensitivityRows& rows,
+                         const Trajectory& traj, const Vector& theta, bool* blocked_used) {
+  LiftedSensitivities Lb, Lr;
+  Matrix db, dr;
+  const Linearizer blocked(model, policy, rows, RecursionKernel::blocked);
+  const Linearizer reference(model, policy, rows, RecursionKernel::reference);
+  *blocked_used = blocked.uses_blocked_kernel();
+  EXPECT_FALSE(reference.uses_blocked_kernel());
+  LinearizationWorkspace wb(model, policy), wr(model, policy);
+  // Twice on the same workspace: the second call must not depend on what the first left.
+  blocked.compute(traj, theta, wb, Lb, db);
+  blocked.compute(traj, theta, wb, Lb, db);
+  reference.compute(traj, theta, wr, Lr, dr);
+  EXPECT_EQ(db, dr);  // the residuals do not involve the recursion
+  double diff = 0, scale = 0;
+  const Matrix* pairs[][2] = {{&Lb.cost_theta, &Lr.cost_theta}, {&Lb.constraint_theta, &Lr.constraint_theta},
+                              {&Lb.input_theta, &Lr.input_theta}, {&Lb.cost_x0, &Lr.cost_x0},
+                              {&Lb.constraint_x0, &Lr.constraint_x0}, {&Lb.input_x0, &Lr.input_x0}};
+  for (const auto& p : pairs) {
+    EXPECT_EQ(p[0]->rows(), p[1]->rows());
+    EXPECT_EQ(p[0]->cols(), p[1]->cols());
+    if (p[1]->size() == 0) continue;
+    diff = std::max(diff, (*p[0] - *p[1]).lpNorm<Eigen::Infinity>());
+    scale = std::max(scale, p[1]->lpNorm<Eigen::Infinity>());
+  }
+  EXPECT_GT(scale, 0.0);
+  return diff / scale;
+}
+
+// The blocked kernel and the reference products compute the same sums in another order.
+TEST(LiftedSensitivities, BlockedKernelMatchesReferenceProducts) {
+  const quad::Benchmark b = quad::make_benchmark(quad::BenchmarkConfig{});
+  Rng rng(4, 0);
+  const Vector theta = b.policy->initial_parameters(rng) * 2.0;
+  ModelRealSystem sys(b.nominal);
+  const Trajectory traj =
+      sys.rollout(*b.policy, theta, b.task.initial_state, quad::waypoint_reference({0.6, 0.4, 0.8}), 150);
+  bool used = false;
+  // All rows (n + |in| = 22 rows: three packets of 8 or six of 4 … the widest case of the task),
+  // the task's own rows, and a selection with repeated and unordered components.
+  SensitivityRows odd;
+  odd.cost_states = {5, 0, 17, 0};
+  odd.constraint_states = {};
+  odd.constraint_inputs = {2, 0};
+  for (const SensitivityRows& rows : {all_rows(18, b.nominal->input_dim()),
+                                      SensitivityRows::for_task(b.task), odd}) {
+    EXPECT_LT(kernel_difference(*b.nominal, *b.policy, rows, traj, theta, &used), 1e-12);
+  }
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+  EXPECT_TRUE(used);
+#endif
+  // A small system: n + |in| = 6 rows, one or two packets.
+  const test_systems::DoubleIntegratorModel model(test_systems::DoubleIntegrator{});
+  const auto policy = test_systems::double_integrator_policy();
+  const Vector th = policy->initial_parameters(rng) * 3.0;
+  ModelRealSystem di(std::shared_ptr<const NominalModel>(std::shared_ptr<const NominalModel>{}, &model));
+  const Trajectory t2 = di.rollout(*policy, th, Vector::Zero(4), (Vector(4) << 1.0, 0.5, 0, 0).finished(), 37);
+  EXPECT_LT(kernel_difference(model, *policy, all_rows(4, model.input_dim()), t2, th, &used), 1e-12);
+}
+
+}  // namespace

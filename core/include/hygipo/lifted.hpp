@@ -47,6 +47,10 @@ class LinearizationWorkspace {
   /// rows are gathered here (L2-resident) and copied to the (N·rows) × k outputs as one block,
   /// so that each cache line of an output column is written once, not once per row.
   Matrix stage_cost, stage_constraint, stage_input;
+  /// Blocked recursion (RecursionKernel::blocked): the θ-columns as one padded matrix, rows
+  /// 0 … n−1 = M_θ, rows n … n+|in|−1 = the kept rows of N_θ of the same step, then zeros;
+  /// and the step's product matrix [A | ∂f_A/∂u; ∂h/∂x (kept) | E (kept)], padded alike.
+  Matrix columns, closed_loop;
   Vector u, x_next;
   std::unique_ptr<PolicyData> policy_data;
 };
@@ -59,9 +63,22 @@ struct LinearizationTimings {
   double recursion_seconds = 0;  ///< the lifted recursion
 };
 
+/// How the θ-part of the recursion is computed. Both give the same matrices up to roundoff
+/// (the order of the sums differs).
+enum class RecursionKernel {
+  /// One in-place, register-blocked pass over M_θ per step (AVX2/AVX-512 builds, at most 32
+  /// rows n + |in|); otherwise the reference products.
+  blocked,
+  /// Eigen products N_θ = ∂h/∂x M_θ + ∂h/∂θ, M_θ ← ∂f_A/∂x M_θ + ∂f_A/∂u N_θ.
+  reference,
+};
+
 class Linearizer {
  public:
-  Linearizer(const NominalModel& model, const Policy& policy, SensitivityRows rows);
+  Linearizer(const NominalModel& model, const Policy& policy, SensitivityRows rows,
+             RecursionKernel kernel = RecursionKernel::blocked);
+  /// Whether compute() runs the blocked kernel (false where the build or the sizes rule it out).
+  bool uses_blocked_kernel() const { return blocked_rows_ > 0; }
   /// Fills `out` (resized on first use, reused afterwards) along the measured `traj` with θ,
   /// and `residuals` (n × N) with the one-step model errors d_t = x_{t+1} − f_A(x_t, u_t) from
   /// the same f_A evaluations.
@@ -74,6 +91,10 @@ class Linearizer {
   const NominalModel& model_;
   const Policy& policy_;
   SensitivityRows rows_;
+  Index blocked_rows_ = 0;  ///< padded rows of the blocked workspace, 0 = reference products
+
+  void recursion_step_reference(Index t, LinearizationWorkspace& ws) const;
+  void recursion_step_blocked(Index t, LinearizationWorkspace& ws) const;
 };
 
 }  // namespace hygipo
