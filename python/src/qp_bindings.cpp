@@ -64,6 +64,12 @@ void register_qp_api(py::module_& m) {
         out["objective"] = result.objective;
         out["status"] = to_string(result.status);
         out["iterations"] = result.iterations;
+        out["failure"] = to_string(result.failure);
+        out["block_phase_exit"] = to_string(result.block_phase_exit);
+        out["used_box_pass"] = result.used_box_pass;
+        out["row_checks"] = result.row_checks;
+        out["active_rows"] = result.active_rows;
+        out["active_bounds"] = result.active_bounds;
         out["setup_seconds"] = setup;
         out["solve_seconds"] = solve;
         return out;
