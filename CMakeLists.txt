@@ -127,6 +127,8 @@ if(HYGIPO_BUILD_TESTS)
     tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp tests/test_formats.cpp
     tests/test_input_json.cpp tests/test_input_policy.cpp tests/test_run_dir.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_tool proxsuite::proxsuite GTest::gtest_main)
+  # Internal kernels (core/src/*_kernel.hpp) are tested directly.
+  target_include_directories(hygipo_tests PRIVATE core/src)
   target_compile_definitions(hygipo_tests PRIVATE
     HYGIPO_BINARY="$<TARGET_FILE:hygipo>"
     HYGIPO_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")

@@ -7,6 +7,7 @@
 #include "double_integrator.hpp"
 #include "hygipo/lifted.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
+#include "lifted_kernel.hpp"
 
 namespace {
 using namespace hygipo;
@@ -190,6 +191,44 @@ TEST(LiftedSensitivities, BlockedKernelMatchesReferenceProducts) {
   ModelRealSystem di(std::shared_ptr<const NominalModel>(std::shared_ptr<const NominalModel>{}, &model));
   const Trajectory t2 = di.rollout(*policy, th, Vector::Zero(4), (Vector(4) << 1.0, 0.5, 0, 0).finished(), 37);
   EXPECT_LT(kernel_difference(model, *policy, all_rows(4, model.input_dim()), t2, th, &used), 1e-12);
+}
+
+}  // namespace
+
+namespace {
+using namespace hygipo;
+
+// The kernel alone against a plain product, for every row count it takes (1 … 32 rows, all
+// packet counts and column-block remainders of this build's ISA), with the padding rows of C
+// zero as the linearizer keeps them; rows beyond 32 are refused.
+TEST(LiftedKernel, EveryRowCountMatchesAPlainProduct) {
+  EXPECT_EQ(detail::blocked_lifted_rows(33), 0);
+  EXPECT_EQ(detail::blocked_lifted_rows(0), 0);
+  if (!detail::kBlockedLiftedKernel) GTEST_SKIP() << "built without AVX2+FMA or AVX-512";
+  Rng rng(5, 0);
+  for (int R = 1; R <= 32; ++R) {
+    for (int m : {1, 4}) {
+      const int n = std::max(1, R - 2);
+      const Index rows = detail::blocked_lifted_rows(R);
+      ASSERT_GE(rows, R);
+      ASSERT_EQ(rows % detail::Packet::width, 0);
+      const Index k = 37;  // not a multiple of any column block
+      Matrix C = Matrix::Zero(rows, n + m), X = Matrix::Zero(rows, k), H(m, k);
+      for (Index i = 0; i < R; ++i)
+        for (Index j = 0; j < n + m; ++j) C(i, j) = rng.uniform(-1, 1);
+      for (Index i = 0; i < n; ++i)
+        for (Index j = 0; j < k; ++j) X(i, j) = rng.uniform(-1, 1);
+      for (Index i = 0; i < m; ++i)
+        for (Index j = 0; j < k; ++j) H(i, j) = rng.uniform(-1, 1);
+      Matrix input(n + m, k);
+      input << X.topRows(n), H;
+      const Matrix expected = C * input;
+      // Two calls over a split column range: the kernel must touch only its columns.
+      detail::lifted_columns(rows, C.data(), n, m, X.data(), H.data(), 0, 11);
+      detail::lifted_columns(rows, C.data(), n, m, X.data(), H.data(), 11, k);
+      EXPECT_LT((X - expected).cwiseAbs().maxCoeff(), 1e-14 * (n + m)) << "R = " << R << ", m = " << m;
+    }
+  }
 }
 
 }  // namespace

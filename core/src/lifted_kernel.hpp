@@ -45,8 +45,9 @@ struct Packet {
 inline constexpr bool kBlockedLiftedKernel = false;
 #endif
 
-/// Most packets per column that the kernel holds in registers.
-inline constexpr int kMaxLiftedPackets = 4;
+/// Most packets per column that the kernel holds in registers: 32 rows either way (AVX-512:
+/// 4 of 32 registers' worth per column; AVX2: up to 8 of its 16, one column at a time).
+inline constexpr int kMaxLiftedPackets = 32 / Packet::width;
 
 /// Rows of the padded workspace for R product rows, or 0 if the kernel cannot take them.
 inline Index blocked_lifted_rows(Index R) {
@@ -87,9 +88,9 @@ inline void lifted_column_block(const double* C, int n, int m, double* X, const 
 template <int V>
 inline void lifted_columns_fixed(const double* C, int n, int m, double* X, const double* H,
                                  Index first, Index last) {
-  // Column blocks of about 12 accumulators, which leave registers for C's column and the
+  // Column blocks of at most 12 accumulators, which leave registers for C's column and the
   // broadcasts (16 vector registers with AVX2, 32 with AVX-512).
-  constexpr int CB = V == 1 ? 8 : V == 2 ? 6 : V == 3 ? 4 : 3;
+  constexpr int CB = V == 1 ? 8 : (12 / V > 0 ? 12 / V : 1);
   constexpr int ld = V * Packet::width;
   Index j = first;
   for (; j + CB <= last; j += CB) lifted_column_block<V, CB>(C, n, m, X + j * ld, H + j * m);
@@ -103,7 +104,14 @@ inline void lifted_columns(Index rows, const double* C, int n, int m, double* X,
     case 1: lifted_columns_fixed<1>(C, n, m, X, H, first, last); break;
     case 2: lifted_columns_fixed<2>(C, n, m, X, H, first, last); break;
     case 3: lifted_columns_fixed<3>(C, n, m, X, H, first, last); break;
-    default: lifted_columns_fixed<4>(C, n, m, X, H, first, last); break;
+    case 4: lifted_columns_fixed<4>(C, n, m, X, H, first, last); break;
+#if !defined(__AVX512F__)
+    case 5: lifted_columns_fixed<5>(C, n, m, X, H, first, last); break;
+    case 6: lifted_columns_fixed<6>(C, n, m, X, H, first, last); break;
+    case 7: lifted_columns_fixed<7>(C, n, m, X, H, first, last); break;
+    case 8: lifted_columns_fixed<8>(C, n, m, X, H, first, last); break;
+#endif
+    default: break;  // excluded by blocked_lifted_rows
   }
 }
 #else
