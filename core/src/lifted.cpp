@@ -15,7 +15,6 @@ double seconds_since(Clock::time_point t0) {
 void resize_if_needed(Matrix& M, Index rows, Index cols) {
   if (M.rows() != rows || M.cols() != cols) M.resize(rows, cols);
 }
-
 }  // namespace
 
 SensitivityRows SensitivityRows::for_task(const TaskSpec& task) {

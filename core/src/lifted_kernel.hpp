@@ -2,7 +2,7 @@
 //
 // One step of the recursion maps every θ-column j of the workspace independently:
 //   X(:, j) ← C · [X(0:n, j); H(:, j)],
-// with C = [A | ∂f_A/∂u; rows for the kept inputs] of size R × (n + m) (R ≤ 4 packets) and
+// with C = [A | ∂f_A/∂u; rows for the kept inputs] of size R × (n + m) (R ≤ 32) and
 // H = ∂h/∂θ (m × k). Column j of the result needs column j of the input only, so the update is
 // done in place, one pass over X per step: a block of columns is accumulated in registers
 // (C's columns come from L1, each input entry is broadcast once) and stored over its input.
@@ -10,7 +10,9 @@
 // not depend on the thread count or on the column blocking.
 #pragma once
 
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 #include <immintrin.h>
+#endif
 
 #include "hygipo/types.hpp"
 
