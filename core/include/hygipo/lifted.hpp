@@ -4,8 +4,8 @@
 //   M_θ(t) = A(t) M_θ(t−1) + B(t), M_θ(−1) = 0        (block t predicts x̂_{t+1});
 //   M_x0(t) = A(t) M_x0(t−1),       M_x0(−1) = I;
 //   N_θ(t) = ∂h/∂x(t) M_θ(t−1) + ∂h/∂θ(t),  N_x0(t) = ∂h/∂x(t) M_x0(t−1)  (block t predicts û_t).
-// Only the rows that the cost and the constraints use are stored; the full 18-row recursion runs
-// in a two-buffer workspace.
+// Only the rows that the cost and the constraints use are stored; the full n-row recursion runs
+// in a workspace, in place (RecursionKernel::blocked) or in two buffers (reference).
 #pragma once
 
 #include <memory>
