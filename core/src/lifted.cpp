@@ -28,11 +28,8 @@ LinearizationWorkspace::LinearizationWorkspace(const NominalModel& model, const 
   h_x.resize(m, n);
   h_theta.resize(m, k);
   A.resize(n, n);
-  m_prev.resize(n, k);
-  m_next.resize(n, k);
   mx_prev.resize(n, n);
   mx_next.resize(n, n);
-  n_theta.resize(m, k);
   u.resize(m);
   x_next.resize(n);
   policy_data = policy.make_data();
@@ -72,8 +69,13 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
     resize_if_needed(ws.columns, blocked_rows_, k);
     resize_if_needed(ws.closed_loop, blocked_rows_, n + m);
     ws.columns.setZero();  // M_θ(−1) = 0
+    // The padding rows stay zero, and row n + r's right part is e_iᵀ at every step.
     ws.closed_loop.setZero();
+    for (Index r = 0; r < ni; ++r) ws.closed_loop(n + r, n + rows_.constraint_inputs[r]) = 1.0;
   } else {
+    resize_if_needed(ws.m_prev, n, k);
+    resize_if_needed(ws.m_next, n, k);
+    resize_if_needed(ws.n_theta, m, k);
     ws.m_prev.setZero();
   }
   ws.mx_prev.setIdentity();
@@ -137,15 +139,11 @@ void Linearizer::recursion_step_blocked(Index t, LinearizationWorkspace& ws) con
   const auto ng = static_cast<Index>(rows_.constraint_states.size());
   const auto ni = static_cast<Index>(rows_.constraint_inputs.size());
   // C = [A | ∂f_A/∂u] on rows 0 … n−1; row n + r = [∂h_i/∂x | e_iᵀ] gives N_θ's kept row i from
-  // the same column [M_θ(t−1); ∂h/∂θ]; the padding rows stay zero.
+  // the same column [M_θ(t−1); ∂h/∂θ] (e_iᵀ and the zero padding rows are set in compute()).
   ws.closed_loop.topLeftCorner(n, n) = ws.A;
   ws.closed_loop.block(0, n, n, m) = ws.f_u;
-  for (Index r = 0; r < ni; ++r) {
-    const int i = rows_.constraint_inputs[r];
-    ws.closed_loop.block(n + r, 0, 1, n) = ws.h_x.row(i);
-    ws.closed_loop.block(n + r, n, 1, m).setZero();
-    ws.closed_loop(n + r, n + i) = 1.0;
-  }
+  for (Index r = 0; r < ni; ++r)
+    ws.closed_loop.block(n + r, 0, 1, n) = ws.h_x.row(rows_.constraint_inputs[r]);
   const Index R = blocked_rows_;
   const double* C = ws.closed_loop.data();
   double* X = ws.columns.data();
