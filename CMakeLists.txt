@@ -52,7 +52,7 @@ add_library(hygipo_core
   core/src/task.cpp core/src/model_system.cpp core/src/linear_model.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/qp_low_rank.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
   core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
-  core/src/blas.cpp core/src/learner.cpp
+  core/src/blas.cpp core/src/learner.cpp core/src/residual_correction.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
   core/src/settings_fields.cpp core/src/experiment.cpp)
 target_include_directories(hygipo_core PUBLIC core/include)
@@ -125,7 +125,8 @@ if(HYGIPO_BUILD_TESTS)
     tests/test_quadcopter.cpp tests/test_mlp.cpp tests/test_lifted.cpp tests/test_qp.cpp
     tests/test_core_generic.cpp tests/test_learning.cpp tests/test_config.cpp
     tests/test_export.cpp tests/test_hardware_sim.cpp tests/test_external.cpp tests/test_formats.cpp
-    tests/test_input_json.cpp tests/test_input_policy.cpp tests/test_run_dir.cpp)
+    tests/test_input_json.cpp tests/test_input_policy.cpp tests/test_run_dir.cpp
+    tests/test_residual_correction.cpp)
   target_link_libraries(hygipo_tests PRIVATE hygipo_tool proxsuite::proxsuite GTest::gtest_main)
   # Internal kernels (core/src/*_kernel.hpp) are tested directly.
   target_include_directories(hygipo_tests PRIVATE core/src)

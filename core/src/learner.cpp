@@ -51,8 +51,21 @@ void UpdateProblem::validate() const {
                        std::to_string(policy->reference_dim()));
 }
 
+namespace {
+std::shared_ptr<LinearlyCorrectedModel> corrected_model_for(const UpdateProblem& p) {
+  p.validate();
+  return p.settings.residual_correction != "none" ? std::make_shared<LinearlyCorrectedModel>(p.model)
+                                                  : nullptr;
+}
+UpdateProblem with_model(UpdateProblem p, std::shared_ptr<const NominalModel> model) {
+  if (model) p.model = std::move(model);
+  return p;
+}
+}  // namespace
+
 Learner::Learner(UpdateProblem problem, int max_batch_size)
-    : problem_((problem.validate(), std::move(problem))),
+    : corrected_model_(corrected_model_for(problem)),
+      problem_(with_model(std::move(problem), corrected_model_)),
       linearizer_(*problem_.model, *problem_.policy, SensitivityRows::for_task(problem_.task)),
       trust_region_(problem_.settings.trust_region),
       ws_(std::make_unique<detail::UpdateWorkspace>(problem_, std::max(1, max_batch_size))) {}
@@ -124,7 +137,25 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
   detail::UpdateWorkspace& ws = *ws_;
   ws.reserve_batch(problem_, static_cast<int>(batch.size()));
 
+  double fit_seconds = 0;
+  if (corrected_model_) {
+    const auto t_fit = Clock::now();
+    const double ridge = problem_.settings.residual_correction_ridge;
+    ResidualFit fit;
+    if (problem_.settings.residual_correction == "affine") {
+      fit = fit_residual_correction(corrected_model_->base(), batch, ridge, ws.correction);
+      corrected_model_->set_correction(ws.correction);
+    } else {
+      fit = fit_increment_gain(corrected_model_->base(), batch, ridge, ws.increment_gain);
+      ws.correction.setZero(corrected_model_->correction().rows(), corrected_model_->correction().cols());
+      corrected_model_->set_correction(ws.correction, ws.increment_gain);
+    }
+    rec.residual_unexplained =
+        fit.residual_before > 0 ? fit.residual_after / fit.residual_before : 0.0;
+    fit_seconds = seconds_since(t_fit);
+  }
   detail::linearize_batch(problem_, linearizer_, batch, theta, ws, rec);
+  rec.linearization_seconds += fit_seconds;
   auto t0 = Clock::now();
   detail::build_quadratic(problem_, linearizer_, batch, ws);
   detail::add_damping(problem_, batch, theta, ws);

@@ -106,6 +106,10 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> std::string& { return s.hessian_precision; }, Range{}, {"double", "single"}},
       {"output_anchor_batches", "", "function-space damping also at the measured states of up to this many earlier batches, each with its own reference (0: this batch only)",
        +[](S& s) -> int& { return s.output_anchor_batches; }, Range{0, 1000000}},
+      {"residual_correction", "", "correct f_A before each update by a fit of the batch's one-step residuals: affine in (state, input), increment_scale (f_A's increment scaled per state), or none",
+       +[](S& s) -> std::string& { return s.residual_correction; }, Range{}, {"none", "affine", "increment_scale"}},
+      {"residual_correction_ridge", "", "ridge of that fit: relative to each standardized regressor's variance (affine), gain shrinkage 1/(1 + ridge) (increment_scale)",
+       +[](S& s) -> double& { return s.residual_correction_ridge; }, kPositive},
   };
   return t;
 }

@@ -42,6 +42,8 @@ struct UpdateWorkspace {
   void reserve_batch(const UpdateProblem& problem, int batch_size);
 
   int capacity = 0;
+  Matrix correction;      ///< the residual correction [E F] of this update (residual_correction)
+  Vector increment_gain;  ///< its increment gain s
   // Per rollout b.
   std::vector<std::unique_ptr<LinearizationWorkspace>> linearization;
   std::vector<LiftedSensitivities> lifted;

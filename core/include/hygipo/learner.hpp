@@ -21,6 +21,7 @@
 
 #include "hygipo/lifted.hpp"
 #include "hygipo/qp.hpp"
+#include "hygipo/residual_correction.hpp"
 #include "hygipo/summary.hpp"
 #include "hygipo/trust_region.hpp"
 
@@ -55,6 +56,13 @@ struct LearnerSettings {
   /// outputs where earlier rollouts flew and not only where this batch did. 0: this batch only.
   /// Needs output_regularization > 0.
   int output_anchor_batches = 0;
+  /// Before each update, correct f_A by a fit of the batch's one-step residuals, and linearize
+  /// and check on the corrected model (hygipo/residual_correction.hpp): "affine" (f_A + E x +
+  /// F u), "increment_scale" (f_A's increment scaled per state component), or "none".
+  std::string residual_correction = "none";
+  /// Ridge of that fit (> 0): relative to each standardized regressor's variance ("affine"),
+  /// or the gain's shrinkage 1/(1 + ridge) ("increment_scale").
+  double residual_correction_ridge = 1e-2;
   int threads = 1;  ///< OpenMP threads of the update's parallel loops
   /// Throws SettingError naming the field (nested fields as "trust_region.min_radius").
   void validate() const;
@@ -140,6 +148,9 @@ class Learner {
   const UpdateProblem& problem() const { return problem_; }
 
  private:
+  /// f_A with the batch's residual correction (LearnerSettings::residual_correction; null when
+  /// off). problem_.model is this model then, so the linearization and the check both use it.
+  std::shared_ptr<LinearlyCorrectedModel> corrected_model_;
   UpdateProblem problem_;
   Linearizer linearizer_;
   TrustRegion trust_region_;

@@ -94,6 +94,9 @@ struct UpdateSummary {
          qp_solve_seconds = 0, check_seconds = 0, total_seconds = 0;
   /// The QP was solved in its low-rank form (learner.qp_form); not stored in checkpoints.
   bool low_rank_qp = false;
+  /// With learner.residual_correction: the share of the batch's centred one-step residuals
+  /// that the fitted correction leaves unexplained (1: it explains nothing); 0 when off.
+  double residual_unexplained = 0;
 
   bool accepted() const { return outcome == UpdateOutcome::Accepted; }
   /// The accepted attempt, or the last one tried (a zero Attempt when none was).
