@@ -173,6 +173,12 @@ TEST(Formats, DamagedCheckpointsAreRefusedNamingTheEntry) {
   j.erase("output_anchors");
   EXPECT_EQ(load_error(j), "");
   EXPECT_EQ(io::trial_state_from_json(j, "v4").anchors.size(), 0u);
+  j = good;  // a version-5 checkpoint (before the residual correction) is read with its metric 0
+  j["version"] = 5;
+  for (auto& h : j["history"]) h.erase("residual_unexplained");
+  EXPECT_EQ(load_error(j), "");
+  for (const auto& m : io::trial_state_from_json(j, "v5").history)
+    EXPECT_EQ(m.update_summary.residual_unexplained, 0.0);
   j = good;
   j["baseline"]["rollouts"][1]["position"] = 7;  // beyond the batch
   EXPECT_NE(load_error(j).find("baseline.rollouts[1].position"), std::string::npos) << load_error(j);

@@ -146,9 +146,11 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   const ScratchDir scratch("resume");
   const fs::path& base = scratch.base;
   // A small run that still exercises every piece of learner state (θ, previous θ, radius, RNG,
-  // output anchors: a window of 2 batches, so that one is dropped in the third update).
+  // output anchors: a window of 2 batches, so that one is dropped in the third update; the
+  // residual correction, refitted from each batch, with its metric stored in the checkpoint).
   const std::string common = scratch.config(R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4},
-      "learner": {"output_regularization": 1.0, "output_anchor_batches": 2}})") +
+      "learner": {"output_regularization": 1.0, "output_anchor_batches": 2,
+                  "residual_correction": "increment_scale"}})") +
                              " --threads 2 --no-plots --quiet --seed 5";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);

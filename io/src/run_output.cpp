@@ -236,6 +236,9 @@ const std::vector<Field<M>>& metric_fields() {
        [](M& m, const FieldValue& v) { m.update_summary.hybrid_start_cost = as_real(v); }, true},
       {"ratio", "", "ρ of the final attempt",
        [](const M& m) { return real(fin(m).ratio); }, nullptr, true},
+      {"residual_unexplained", "", "learner.residual_correction: share of the batch's centred one-step residuals the fit leaves unexplained (0: off)",
+       [](const M& m) { return real(m.update_summary.residual_unexplained); },
+       [](M& m, const FieldValue& v) { m.update_summary.residual_unexplained = as_real(v); }, true},
       {"realized_check", "", realized_check_doc(),
        [](const M& m) -> FieldValue { return std::string(to_string(m.realized_check)); },
        [](M& m, const FieldValue& v) { m.realized_check = enum_from(v, &realized_check_from); }, true},
@@ -441,17 +444,19 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
   if (!j.is_object() || format == j.end() || !format->is_string() || *format != "hygipo-checkpoint")
     bad(source, "the file", "is not a hygipo checkpoint");
   const auto version = j.find("version");
-  // Version 4 is version 5 without output anchors (it predates them, so its runs had none).
+  // Version 4 is version 5 without output anchors, version 5 is version 6 without the
+  // residual correction's metric (each predates its option, so its runs had neither).
   if (version == j.end() || !version->is_number_integer() ||
-      (*version != kCheckpointVersion && *version != 4))
+      (*version != kCheckpointVersion && *version != 4 && *version != 5))
     throw InputError("checkpoint " + source + ": format version " +
                      (version == j.end() ? std::string("(none)") : version->dump()) +
-                     ", this hygipo reads versions 4 and " + std::to_string(kCheckpointVersion) +
+                     ", this hygipo reads versions 4 to " + std::to_string(kCheckpointVersion) +
                      " only (version 1 held options that were removed, version 2 counted "
                      "undelivered test rollouts as diverged, version 3 had no realized-check "
                      "baseline); start a new run, or "
                      "finish this one with the hygipo that wrote it");
-  const bool has_anchors = *version == kCheckpointVersion;
+  const bool has_anchors = *version >= 5;
+  const bool has_residual_metric = *version >= 6;
   auto at = [&](const char* key) -> const json& {
     const auto it = j.find(key);
     if (it == j.end()) bad(source, key, "is missing");
@@ -497,7 +502,13 @@ TrialState trial_state_from_json(const json& j, const std::string& source) {
   for (size_t i = 0; i < hist.size(); ++i) {
     const std::string where = "history[" + std::to_string(i) + "]";
     IterationMetrics m;
-    fields_from_json(metric_fields(), hist[i], m, source, where);
+    if (has_residual_metric || !hist[i].is_object()) {
+      fields_from_json(metric_fields(), hist[i], m, source, where);
+    } else {
+      json with_metric = hist[i];
+      with_metric["residual_unexplained"] = 0.0;
+      fields_from_json(metric_fields(), with_metric, m, source, where);
+    }
     const auto a = hist[i].find("attempts");
     if (a == hist[i].end() || !a->is_array()) bad(source, where + ".attempts", "must be an array");
     for (size_t k = 0; k < a->size(); ++k) {

@@ -15,7 +15,7 @@
 namespace hygipo::io {
 
 /// Version of the checkpoint format; older checkpoints are refused with a message.
-inline constexpr int kCheckpointVersion = 5;
+inline constexpr int kCheckpointVersion = 6;
 
 using FieldValue = std::variant<double, long long, bool, std::string>;
 
