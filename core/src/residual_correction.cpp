@@ -58,29 +58,50 @@ void LinearlyCorrectedModel::linearize(const Eigen::Ref<const Vector>& x,
   B += correction_.middleCols(n, m);
 }
 
-ResidualFit fit_residual_correction(const NominalModel& base, const std::vector<Trajectory>& batch,
-                                    double ridge, Matrix& correction) {
-  const Index n = base.state_dim(), m = base.input_dim(), p = n + m;
-  correction.setZero(n, p);
-  ResidualFit fit;
-  // One pass: regressors z_t = [x_t; u_t] and residuals d_t = x_{t+1} − f_A(x_t, u_t).
+namespace {
+/// The usable transitions of a batch (finite, delivered rollouts; t = 0 … N−1), one column
+/// each: z_t = [x_t; u_t], f_A's increment g_t = f_A(x_t, u_t) − x_t and the residual
+/// d_t = x_{t+1} − f_A(x_t, u_t).
+struct Transitions {
+  Matrix z, increment, residual;
+  Index count() const { return residual.cols(); }
+};
+
+Transitions collect_transitions(const NominalModel& base, const std::vector<Trajectory>& batch) {
+  const Index n = base.state_dim(), m = base.input_dim();
   Index T = 0;
   for (const Trajectory& tr : batch)
     if (tr.failure.empty() && tr.is_finite()) T += tr.horizon();
-  if (T < 2) return fit;
-  Matrix Z(p, T), D(n, T);
+  Transitions out;
+  out.z.resize(n + m, T);
+  out.increment.resize(n, T);
+  out.residual.resize(n, T);
   Vector x_next(n);
   Index col = 0;
   for (const Trajectory& tr : batch) {
     if (!tr.failure.empty() || !tr.is_finite()) continue;
     for (Index t = 0; t < tr.horizon(); ++t, ++col) {
-      Z.col(col).head(n) = tr.states.col(t);
-      Z.col(col).tail(m) = tr.inputs.col(t);
+      out.z.col(col).head(n) = tr.states.col(t);
+      out.z.col(col).tail(m) = tr.inputs.col(t);
       base.step(tr.states.col(t), tr.inputs.col(t), x_next);
-      D.col(col) = tr.states.col(t + 1) - x_next;
+      out.increment.col(col) = x_next - tr.states.col(t);
+      out.residual.col(col) = tr.states.col(t + 1) - x_next;
     }
   }
-  if (!D.allFinite()) return fit;
+  return out;
+}
+}  // namespace
+
+ResidualFit fit_residual_correction(const NominalModel& base, const std::vector<Trajectory>& batch,
+                                    double ridge, Matrix& correction) {
+  const Index n = base.state_dim(), m = base.input_dim(), p = n + m;
+  correction.setZero(n, p);
+  ResidualFit fit;
+  Transitions tr = collect_transitions(base, batch);
+  const Index T = tr.count();
+  if (T < 2 || !tr.residual.allFinite()) return fit;
+  Matrix& Z = tr.z;
+  Matrix& D = tr.residual;
   const Vector z_mean = Z.rowwise().mean(), d_mean = D.rowwise().mean();
   Z.colwise() -= z_mean;
   D.colwise() -= d_mean;
@@ -118,22 +139,11 @@ ResidualFit fit_increment_gain(const NominalModel& base, const std::vector<Traje
   const Index n = base.state_dim();
   gain.setZero(n);
   ResidualFit fit;
-  Index T = 0;
-  for (const Trajectory& tr : batch)
-    if (tr.failure.empty() && tr.is_finite()) T += tr.horizon();
-  if (T < 2) return fit;
-  Matrix G(n, T), D(n, T);
-  Vector x_next(n);
-  Index col = 0;
-  for (const Trajectory& tr : batch) {
-    if (!tr.failure.empty() || !tr.is_finite()) continue;
-    for (Index t = 0; t < tr.horizon(); ++t, ++col) {
-      base.step(tr.states.col(t), tr.inputs.col(t), x_next);
-      G.col(col) = x_next - tr.states.col(t);
-      D.col(col) = tr.states.col(t + 1) - x_next;
-    }
-  }
-  if (!G.allFinite() || !D.allFinite()) return fit;
+  Transitions tr = collect_transitions(base, batch);
+  const Index T = tr.count();
+  if (T < 2 || !tr.increment.allFinite() || !tr.residual.allFinite()) return fit;
+  Matrix& G = tr.increment;
+  Matrix& D = tr.residual;
   const Vector g_mean = G.rowwise().mean();
   G.colwise() -= g_mean;
   D.colwise() -= D.rowwise().mean().eval();
