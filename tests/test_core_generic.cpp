@@ -233,6 +233,123 @@ TEST(GenericCore, RealizedCheckRunResumesBitwise) {
   EXPECT_GT(increased, 0);
 }
 
+TEST(GenericCore, SampleBudgetEndsTheTrialWhenTheNextBatchWouldNotFit) {
+  Scenario s;
+  s.trial.test_references = 4;
+  auto real = std::make_shared<ModelRealSystem>(s.real_model);
+  // Without the check a budget that is a multiple of the batch is the update count: 20 samples
+  // and 5 updates give the same run bit for bit.
+  s.trial.updates = 5;
+  TrialState by_updates = initial_state(s, 2);
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(by_updates, ignore_checkpoint);
+  s.trial.updates = 1000;
+  s.trial.sample_budget = 20;
+  TrialState by_budget = initial_state(s, 2);
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(by_budget, ignore_checkpoint);
+  ASSERT_EQ(by_budget.history.size(), 6u);
+  EXPECT_TRUE(by_budget.theta == by_updates.theta);
+  EXPECT_EQ(by_budget.history.back().samples, 20);
+  EXPECT_EQ(by_budget.termination, TrialTermination::Completed);
+  // 22 leaves 2: not a batch.
+  s.trial.sample_budget = 22;
+  TrialState st = initial_state(s, 2);
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(st, ignore_checkpoint);
+  EXPECT_EQ(st.history.back().samples, 20);
+  // A budget below one batch is refused, naming the field.
+  s.trial.sample_budget = 3;
+  try {
+    TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
+    ADD_FAILURE() << "a budget below the batch size was accepted";
+  } catch (const SettingError& e) {
+    EXPECT_EQ(e.key(), "sample_budget");
+  }
+}
+
+TEST(GenericCore, SampleBudgetWithTheRealizedCheckSpendsWhatFailedChecksSaved) {
+  Scenario s;
+  s.trial.updates = 1000;
+  s.trial.sample_budget = 40;
+  s.trial.test_references = 4;
+  s.learner.trust_region.realized_increase_tolerance = 0.2;
+  s.learner.trust_region.realized_check_rollouts = 2;
+  auto real = std::make_shared<PunishingSystem>(s.real_model);
+  TrialState straight = initial_state(s, 5);
+  TrialState at_five;
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial)
+      .run(straight, [&](const TrialState& t, const std::vector<Trajectory>&) {
+        if (t.completed_updates == 5) at_five = t;
+      });
+  int failed_checks = 0;
+  for (const auto& m : straight.history) failed_checks += m.realized_check == RealizedCheck::Increased;
+  ASSERT_GT(failed_checks, 0);
+  const int spent = straight.history.back().samples;
+  EXPECT_LE(spent, 40);
+  EXPECT_GT(spent + 4 + 2, 40) << "room was left for another checked batch";
+  EXPECT_GT(straight.history.size(), 11u) << "a failed check costs 2 rollouts, not a batch of 4";
+  EXPECT_EQ(straight.history.back().update_summary.outcome, UpdateOutcome::FinalCheck);
+  EXPECT_TRUE(straight.previous_theta.size() == 0) << "the final policy is one the real system flew";
+  EXPECT_EQ(straight.termination, TrialTermination::Completed);
+  // Resumed mid-way, the budget ends the trial at the same update, bit for bit.
+  ASSERT_EQ(at_five.completed_updates, 5);
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(at_five, ignore_checkpoint);
+  ASSERT_EQ(at_five.history.size(), straight.history.size());
+  EXPECT_TRUE(at_five.theta == straight.theta);
+  // Too small a budget for one checked step is refused.
+  s.trial.sample_budget = 5;
+  EXPECT_THROW(TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial), SettingError);
+}
+
+/// A real system on which every θ but the first one flown costs more (the states moved off by
+/// 3): every step is refuted by the realized check.
+class OnlyTheStartIsGood final : public RealSystem {
+ public:
+  explicit OnlyTheStartIsGood(std::shared_ptr<const NominalModel> m) : inner_(std::move(m)) {}
+  Trajectory rollout(const Policy& p, const Vector& th, const Vector& x0, const Vector& ref,
+                     int N) const override {
+    if (start_.size() == 0) start_ = th;
+    Trajectory t = inner_.rollout(p, th, x0, ref, N);
+    if (!(th == start_)) t.states.topRows(2).array() += 3.0;
+    return t;
+  }
+  bool concurrent_rollouts() const override { return false; }
+
+ private:
+  ModelRealSystem inner_;
+  mutable Vector start_;
+};
+
+TEST(GenericCore, AStepRefutedAtTheMinimumRadiusIsNotFlownAgain) {
+  Scenario s;
+  s.trial.updates = 6;
+  s.trial.test_references = 4;
+  s.learner.trust_region.realized_increase_tolerance = 0.1;
+  s.learner.trust_region.realized_check_rollouts = 2;
+  s.learner.trust_region.min_radius = s.learner.trust_region.initial_radius;  // δ cannot shrink
+  auto real = std::make_shared<OnlyTheStartIsGood>(s.real_model);
+  TrialRunner runner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial);
+  TrialState st = initial_state(s, 4);
+  const Vector theta0 = st.theta;
+  runner.run(st, ignore_checkpoint);
+  ASSERT_EQ(st.history.size(), 7u);
+  const auto& h = st.history;
+  // Update 1 steps from the first batch; update 2's check refutes it. Recomputing from that
+  // batch at the same δ would give the same step: instead it is dropped, and update 3 flies a
+  // new batch (new references) at the restored θ and steps from it; update 4 refutes that step.
+  ASSERT_EQ(h[1].update_summary.outcome, UpdateOutcome::Accepted);
+  EXPECT_EQ(h[2].realized_check, RealizedCheck::Increased);
+  EXPECT_EQ(h[2].update_summary.outcome, UpdateOutcome::BaselineRefuted);
+  EXPECT_TRUE(h[2].update_summary.attempts.empty());
+  EXPECT_EQ(h[2].samples, 4 + 2);
+  EXPECT_EQ(h[3].realized_check, RealizedCheck::NotMade);
+  EXPECT_EQ(h[3].samples, 4 + 2 + 4);
+  EXPECT_NE(h[3].learning_cost, h[1].learning_cost) << "a new batch, not the refuted one's";
+  EXPECT_EQ(h[3].update_summary.outcome, UpdateOutcome::Accepted);
+  EXPECT_EQ(h[4].update_summary.outcome, UpdateOutcome::BaselineRefuted);
+  EXPECT_FALSE(h[2].update_summary.counts_as_failure());
+  EXPECT_TRUE(st.theta == theta0);
+  EXPECT_EQ(st.termination, TrialTermination::Completed);
+}
+
 TEST(GenericCore, UnsolvedQpsShrinkTheRadiusThenStopCleanly) {
   Scenario s;
   s.trial.updates = 10;

@@ -35,6 +35,9 @@ UpdateProblem make_problem(std::shared_ptr<const NominalModel> model,
 
 void TrialSettings::validate() const {
   if (updates < 0) throw SettingError("updates", "must be >= 0");
+  if (sample_budget < 0) throw SettingError("sample_budget", "must be >= 0 (0: no budget)");
+  if (sample_budget > 0 && sample_budget < batch_size)
+    throw SettingError("sample_budget", "must be 0 (no budget) or at least batch_size");
   if (batch_size < 1) throw SettingError("batch_size", "must be >= 1");
   if (test_references < 1) throw SettingError("test_references", "must be >= 1");
   if (max_consecutive_failures < 1) throw SettingError("max_consecutive_failures", "must be >= 1");
@@ -96,6 +99,11 @@ void validate_realized_check(const TrialSettings& trial, const TrustRegionSettin
     throw SettingError("realized_check_rollouts",
                        "(" + std::to_string(r) + ") must be below the batch size (" + std::to_string(b) +
                            ") when training references are sampled, so that every batch has new ones");
+  if (trial.sample_budget > 0 && trial.sample_budget < b + r)
+    throw SettingError("realized_check_rollouts",
+                       "(" + std::to_string(r) + ") plus the batch size (" + std::to_string(b) +
+                           ") must not exceed experiment.sample_budget (" + std::to_string(trial.sample_budget) +
+                           "): a step could never be checked");
 }
 
 const Trajectory* MeasuredBatch::at(int p) const {
@@ -255,12 +263,21 @@ std::vector<Trajectory> TrialRunner::fly_positions(const Vector& theta, const st
   return out;
 }
 
-void TrialRunner::checked_update(TrialState& s, IterationMetrics& m) {
+bool TrialRunner::last_update(const TrialState& s, int update) const {
+  if (update >= trial_.updates) return true;
+  if (trial_.sample_budget <= 0) return false;
+  // After this update, the next one must still fit: a batch and the check of its step, or
+  // (without the check) a batch, and this one's own batch before it.
+  const int b = trial_.batch_size;
+  const int after_next = check_.realized_check_on() ? b + check_.realized_check_rollouts : 2 * b;
+  return s.history.back().samples + after_next > trial_.sample_budget;
+}
+
+void TrialRunner::checked_update(TrialState& s, IterationMetrics& m, bool last) {
   // Every batch is flown at a θ the real system has confirmed, or first confirms the pending
   // step on `check_positions()` of the baseline; the last update takes no unchecked step.
   TrustRegion& trust_region = learner_.trust_region();
   UpdateSummary& u = m.update_summary;
-  const bool last = m.update == trial_.updates;
   const int b = trial_.batch_size;
   const std::uint64_t seed_base = rollout_seed_base(s.seed, m.update, 0);
   const auto t0 = Clock::now();
@@ -273,14 +290,23 @@ void TrialRunner::checked_update(TrialState& s, IterationMetrics& m) {
     m.realized_check = why;
     s.theta = s.previous_theta;
     s.previous_theta.resize(0);
-    trust_region.undo_step(s.history.back().update_summary.step_norm_inf);
-    // The baseline was flown at the restored θ: learn from it again, at the smaller δ.
+    const UpdateSummary& refuted = s.history.back().update_summary;
+    trust_region.undo_step(refuted.step_norm_inf);
     double cost = 0;
     for (const Trajectory& tr : s.baseline.rollouts) cost += task_.cost(tr);
     m.learning_cost = cost / static_cast<double>(s.baseline.rollouts.size());
     finish();
-    if (last) u.outcome = UpdateOutcome::FinalCheck;
-    else step_from(s.baseline.rollouts, s, u);
+    if (last) {
+      u.outcome = UpdateOutcome::FinalCheck;
+    } else if (trust_region.radius() >= refuted.final_attempt().radius) {
+      // δ is at its minimum: the baseline's data would give the refuted step again. Drop them;
+      // the next update flies a new batch at the restored θ.
+      s.baseline = MeasuredBatch{};
+      u.outcome = UpdateOutcome::BaselineRefuted;
+    } else {
+      // The baseline was flown at the restored θ: learn from it again, at the smaller δ.
+      step_from(s.baseline.rollouts, s, u);
+    }
   };
 
   MeasuredBatch batch;
@@ -382,8 +408,9 @@ void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
   while (!s.finished() && s.completed_updates < trial_.updates) {
     IterationMetrics m;
     m.update = s.completed_updates + 1;
+    const bool last = last_update(s, m.update);
     if (check_.realized_check_on())
-      checked_update(s, m);
+      checked_update(s, m, last);
     else
       plain_update(s, m);
     UpdateSummary& u = m.update_summary;
@@ -396,7 +423,7 @@ void TrialRunner::run(TrialState& s, const CheckpointFn& on_checkpoint) {
     s.history.push_back(std::move(m));
     if (s.consecutive_failures >= trial_.max_consecutive_failures)
       s.termination = TrialTermination::ConsecutiveFailures;
-    else if (s.completed_updates >= trial_.updates)
+    else if (last)
       s.termination = TrialTermination::Completed;
     on_checkpoint(s, tests);
   }

@@ -18,7 +18,7 @@ constexpr NameTable<AttemptOutcome, 5> kAttemptNames{{
     {AttemptOutcome::RatioBelowAccept, "ratio_below_accept"},
     {AttemptOutcome::HybridViolatesConstraints, "hybrid_violates_constraints"},
 }};
-constexpr NameTable<UpdateOutcome, 7> kUpdateNames{{
+constexpr NameTable<UpdateOutcome, 8> kUpdateNames{{
     {UpdateOutcome::None, "none"},
     {UpdateOutcome::Accepted, "accepted"},
     {UpdateOutcome::Rejected, "rejected"},
@@ -26,6 +26,7 @@ constexpr NameTable<UpdateOutcome, 7> kUpdateNames{{
     {UpdateOutcome::FinalCheck, "final_check"},
     {UpdateOutcome::AllDiverged, "all_diverged"},
     {UpdateOutcome::NoUsableBatch, "no_usable_batch"},
+    {UpdateOutcome::BaselineRefuted, "baseline_refuted"},
 }};
 constexpr NameTable<RealizedCheck, 4> kRealizedCheckNames{{
     {RealizedCheck::NotMade, "none"},
@@ -126,6 +127,7 @@ bool UpdateSummary::counts_as_failure() const {
       return !attempts.empty() && attempts.back().qp_status != QpStatus::Solved;
     case UpdateOutcome::None:
     case UpdateOutcome::FinalCheck:
+    case UpdateOutcome::BaselineRefuted:  // the loop's answer to a refuted step, not trouble
       return false;
   }
   return false;

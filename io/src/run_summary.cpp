@@ -40,6 +40,24 @@ nlohmann::json summary_json(const std::vector<TrialState>& trials, const TrialSe
     if (e > 0) p["learning_cost"] = mean_std_json(learn);
     s["evaluations"].push_back(p);
   }
+  // Trials with the realized check (or undelivered rollouts) reach a sample count at different
+  // updates: at every multiple g of the batch size, each trial's last evaluation with at most
+  // g samples.
+  s["by_samples"] = json::array();
+  int most = 0;
+  for (const auto& t : trials)
+    if (!t.history.empty()) most = std::max(most, t.history.back().samples);
+  const int step = std::max(1, trial.batch_size);
+  for (int g = 0; g <= most; g += step) {
+    std::vector<double> dist;
+    for (const auto& t : trials) {
+      const IterationMetrics* at = nullptr;
+      for (const auto& m : t.history)
+        if (m.samples <= g) at = &m;
+      if (at) dist.push_back(at->terminal_mean);
+    }
+    s["by_samples"].push_back({{"samples", g}, {"terminal_distance", mean_std_json(dist)}});
+  }
   std::vector<double> fdist, fcost;
   std::vector<int> fsamples;
   for (const auto& t : trials) {
@@ -61,6 +79,7 @@ nlohmann::json summary_json(const std::vector<TrialState>& trials, const TrialSe
       s["stopped_early"].push_back({{"trial", t.trial}, {"reason", t.stop_message()}});
   s["wall_seconds_this_process"] = wall_seconds;
   s["protocol"] = {{"updates_per_trial", trial.updates},
+                   {"sample_budget", trial.sample_budget},
                    {"rollouts_per_update", trial.batch_size},
                    {"test_waypoints", trial.test_references}};
   return s;

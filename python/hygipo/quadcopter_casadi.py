@@ -162,7 +162,8 @@ def benchmark_training(problem: Mapping[str, Any]) -> tuple:
                 input_lower=t["input_lower"], input_upper=t["input_upper"])
     tr = problem["trial"]
     kwargs = dict(learner=json.loads(problem["learner_json"]), updates=tr["updates"],
-                  batch_size=tr["batch_size"], test_count=tr["test_count"],
+                  batch_size=tr["batch_size"], sample_budget=tr["sample_budget"],
+                  test_count=tr["test_count"],
                   max_consecutive_failures=tr["max_consecutive_failures"], seed=tr["seed"],
                   step_seconds=problem["step_seconds"])
     return task, kwargs

@@ -276,7 +276,7 @@ def _vec(v, n: int, what: str):
 
 def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
                  learner: Mapping[str, Any] | None = None, updates: int = 25, batch_size: int = 4,
-                 test_count: int = 50, max_consecutive_failures: int = 6, seed: int = 0,
+                 sample_budget: int = 0, test_count: int = 50, max_consecutive_failures: int = 6, seed: int = 0,
                  trials: int = 1, threads: int = 2, state_names: Sequence[str] = (),
                  input_names: Sequence[str] = (), step_seconds: float = 1.0,
                  description: Mapping[str, Any] | None = None, resume: bool = False,
@@ -290,7 +290,9 @@ def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
     directory, or an existing run with ``resume=True`` (the problem must be the same; a
     difference is refused naming the keys). Returns ``{"out", "summary", "metrics",
     "final_policies"}``. ``export_qp``: a directory that receives every update QP
-    (bench/peer_qp.py solves them with other solvers).
+    (bench/peer_qp.py solves them with other solvers). ``sample_budget``: real rollouts a trial
+    may spend (batches and realized checks; 0: none, ``updates`` updates are run; with a budget
+    ``updates`` is the most, docs/formats.md ``experiment.sample_budget``).
     """
     n, m = nominal.state_dim, nominal.input_dim
     if not isinstance(policy, MlpPolicy):
@@ -311,7 +313,7 @@ def train_system(nominal, policy: MlpPolicy, real, task: Task, out: str, *,
         input_upper=_vec(task.input_upper, m, "input_upper"),
         training_references=train_refs, test_references=test_refs,
         learner_json=json.dumps(dict(learner or {})), updates=int(updates),
-        batch_size=int(batch_size), test_count=int(test_count),
+        batch_size=int(batch_size), sample_budget=int(sample_budget), test_count=int(test_count),
         max_consecutive_failures=int(max_consecutive_failures), seed=int(seed), trials=int(trials),
         threads=int(threads), state_names=list(state_names), input_names=list(input_names),
         step_seconds=float(step_seconds), description_json=json.dumps(dict(description or {})),

@@ -178,7 +178,7 @@ py::dict train_system(std::shared_ptr<const NominalModel> nominal,
                       std::shared_ptr<const ReferenceSampler> training_references,
                       std::shared_ptr<const ReferenceSampler> test_references,
                       const std::string& learner_json, int updates, int batch_size,
-                      int test_count, int max_consecutive_failures, std::uint64_t seed, int trials,
+                      int sample_budget, int test_count, int max_consecutive_failures, std::uint64_t seed, int trials,
                       int threads, std::vector<std::string> state_names,
                       std::vector<std::string> input_names, double step_seconds,
                       const std::string& description_json, const std::string& out, bool resume,
@@ -204,6 +204,7 @@ py::dict train_system(std::shared_ptr<const NominalModel> nominal,
   p.learner = learner_settings_from_json(nlohmann::json::parse(learner_json), "learner settings");
   p.trial.updates = updates;
   p.trial.batch_size = batch_size;
+  p.trial.sample_budget = sample_budget;
   p.trial.test_references = test_count;
   p.trial.max_consecutive_failures = max_consecutive_failures;
   // A model in Python is called under the GIL: one thread (and no exception inside an OpenMP
@@ -277,6 +278,7 @@ py::dict quadcopter_problem(const std::string& config_path) {
   py::dict trial;
   trial["updates"] = c.trial.updates;
   trial["batch_size"] = c.trial.batch_size;
+  trial["sample_budget"] = c.trial.sample_budget;
   trial["test_count"] = c.trial.test_references;
   trial["max_consecutive_failures"] = c.trial.max_consecutive_failures;
   trial["seed"] = c.seed;
@@ -407,7 +409,7 @@ void register_user_api(py::module_& m) {
         py::arg("state_upper") = py::none(), py::arg("input_lower") = py::none(),
         py::arg("input_upper") = py::none(), py::arg("training_references"),
         py::arg("test_references"), py::arg("learner_json") = "{}", py::arg("updates") = 25,
-        py::arg("batch_size") = 4, py::arg("test_count") = 50,
+        py::arg("batch_size") = 4, py::arg("sample_budget") = 0, py::arg("test_count") = 50,
         py::arg("max_consecutive_failures") = 6, py::arg("seed") = 0, py::arg("trials") = 1,
         py::arg("threads") = 2, py::arg("state_names") = std::vector<std::string>{},
         py::arg("input_names") = std::vector<std::string>{}, py::arg("step_seconds") = 1.0,

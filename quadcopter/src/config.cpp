@@ -25,7 +25,10 @@ constexpr Range kAny{-kBig, kBig};
 const SettingTable<C>& benchmark_fields() {
   static const SettingTable<C> t = {
       {"experiment.trials", "", "trials (trial s uses seed + s)", +[](C& c) -> int& { return c.trials; }, Range{1, 1000}},
-      {"experiment.updates", "", "updates per trial", +[](C& c) -> int& { return c.trial.updates; }, Range{0, 100000}},
+      {"experiment.updates", "", "updates per trial (with a sample budget: at most)",
+       +[](C& c) -> int& { return c.trial.updates; }, Range{0, 100000}},
+      {"experiment.sample_budget", "", "real rollouts a trial may spend (batches and checks); 0: none",
+       +[](C& c) -> int& { return c.trial.sample_budget; }, Range{0, 100000000}},
       {"experiment.batch_size", "", "real rollouts per update", +[](C& c) -> int& { return c.trial.batch_size; },
        Range{1, 10000}},
       {"experiment.test_waypoints", "", "test rollouts per evaluation",

@@ -109,6 +109,7 @@ json problem_record(const UserProblem& p) {
   for (const auto& r : p.trial.training_references) training_refs.push_back(vector_json(r));
   json trial = {{"updates", p.trial.updates},
                 {"batch_size", p.trial.batch_size},
+                {"sample_budget", p.trial.sample_budget},
                 {"test_references", p.trial.test_references},
                 {"max_consecutive_failures", p.trial.max_consecutive_failures},
                 {"training_references", training_refs},

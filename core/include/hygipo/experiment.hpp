@@ -14,7 +14,13 @@
 namespace hygipo {
 
 struct TrialSettings {
-  int updates = 25;            ///< updates per trial
+  int updates = 25;            ///< updates per trial (with a sample budget: at most)
+  /// Real rollouts a trial may spend on learning (batches and realized checks; undelivered
+  /// ones do not count); 0: none, the trial runs `updates` updates. With a budget the trial's
+  /// last update is the first after which one more batch and the check of its step (without
+  /// the check: two more batches) would not fit, or update `updates`, whichever comes first —
+  /// so a check that costs fewer rollouts than a batch does not end the trial early.
+  int sample_budget = 0;
   int batch_size = 4;          ///< real rollouts per update
   int test_references = 50;    ///< test rollouts per evaluation
   /// Consecutive updates whose step was rejected (diverged rollouts or unsolved QP) after which
@@ -111,7 +117,7 @@ class TrialRunner {
               TrialSettings trial);
 
   /// Evaluates the initial θ if the history is empty, then runs updates until `updates` are
-  /// done or the trial stops. After every evaluation point, `on_checkpoint(state, tests)` runs
+  /// done, the sample budget is spent, or the trial stops. After every evaluation point, `on_checkpoint(state, tests)` runs
   /// with the test rollouts that were just scored (in the order of state.test_references).
   using CheckpointFn = std::function<void(const TrialState&, const std::vector<Trajectory>&)>;
   void run(TrialState& state, const CheckpointFn& on_checkpoint);
@@ -137,7 +143,9 @@ class TrialRunner {
   /// One update without the realized check (the paper's loop).
   void plain_update(TrialState& s, IterationMetrics& m);
   /// One update with the realized check (docs/algorithm.md, "Realized check").
-  void checked_update(TrialState& s, IterationMetrics& m);
+  void checked_update(TrialState& s, IterationMetrics& m, bool last);
+  /// Whether update `update` (about to run; s.history ends with the one before) is the last.
+  bool last_update(const TrialState& s, int update) const;
   /// Learner step from `batch` measured at s.theta; on acceptance s.previous_theta = old θ.
   void step_from(const std::vector<Trajectory>& batch, TrialState& s, UpdateSummary& u);
   /// After a step from a newly measured batch: its pairs join s.anchors (when anchors are on).

@@ -30,7 +30,11 @@ enum class UpdateOutcome {
   FinalCheck,     ///< the last update with the realized check on: the previous step was checked
                   ///< on the real system and no new, unchecked step was taken
   AllDiverged,    ///< every batch rollout diverged and there was no step to undo: δ shrunk
-  NoUsableBatch   ///< the real system delivered no rollout: nothing to learn from
+  NoUsableBatch,  ///< the real system delivered no rollout: nothing to learn from
+  /// The realized check refuted the last step and δ could not shrink below that step's radius,
+  /// so the old batch would give the same step again: step undone, the old batch dropped, no
+  /// step; the next update flies a new batch at θ (docs/algorithm.md, "Realized check")
+  BaselineRefuted
 };
 
 /// The realized check of the step taken in the previous update
