@@ -34,7 +34,8 @@ TEST(AllocationCounter, CountsEigenAndStdAllocations) {
 /// thread count; OpenBLAS's threaded dsyrk also allocated a job table on every call).
 void expect_allocation_free_updates(int threads, double output_regularization,
                                     const std::string& qp_form,
-                                    const std::string& hessian_precision = "double") {
+                                    const std::string& hessian_precision = "double",
+                                    const std::string& residual_correction = "none") {
   use_single_threaded_blas();
   quad::BenchmarkConfig cfg;
   cfg.task.horizon = 60;
@@ -43,6 +44,7 @@ void expect_allocation_free_updates(int threads, double output_regularization,
   // 840 rows on 1859 parameters: "auto" would take the low-rank form; both forms are tested.
   cfg.learner.qp_form = qp_form;
   cfg.learner.hessian_precision = hessian_precision;
+  cfg.learner.residual_correction = residual_correction;
   const quad::Benchmark b = quad::make_benchmark(cfg);
   UpdateProblem problem{b.nominal, b.policy, b.task, cfg.learner, b.waypoints->spread()};
   Learner learner(problem, 4);
@@ -59,7 +61,7 @@ void expect_allocation_free_updates(int threads, double output_regularization,
     th = theta;
     learner.trust_region().restore(cfg.learner.trust_region.initial_radius);
     const long n = allocations_in([&] { learner.update(batch, th, summary); });
-    EXPECT_EQ(n, 0) << qp_form << " update " << i << " with " << threads << " thread(s) allocated " << n
+    EXPECT_EQ(n, 0) << qp_form << ", residual correction " << residual_correction << ": update " << i << " with " << threads << " thread(s) allocated " << n
                     << " time(s); outcome " << to_string(summary.outcome);
     EXPECT_TRUE(summary.accepted());
   }
@@ -73,6 +75,10 @@ TEST(UpdateAllocations, SteadyStateUpdateDoesNotAllocateTwoThreads) {
 }
 TEST(UpdateAllocations, SteadyStateSingleHessianUpdateDoesNotAllocateTwoThreads) {
   expect_allocation_free_updates(2, 1.0, "dense", "single");
+}
+TEST(UpdateAllocations, SteadyStateUpdateWithResidualCorrectionDoesNotAllocate) {
+  expect_allocation_free_updates(2, 1.0, "dense", "double", "increment_scale");
+  expect_allocation_free_updates(1, 1.0, "low_rank", "double", "affine");
 }
 TEST(UpdateAllocations, SteadyStateLowRankUpdateDoesNotAllocateOneThread) {
   expect_allocation_free_updates(1, 1.0, "low_rank");

@@ -143,10 +143,10 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     const double ridge = problem_.settings.residual_correction_ridge;
     ResidualFit fit;
     if (problem_.settings.residual_correction == "affine") {
-      fit = fit_residual_correction(corrected_model_->base(), batch, ridge, ws.correction);
+      fit = fit_residual_correction(corrected_model_->base(), batch, ridge, ws.correction, ws.residual_fit);
       corrected_model_->set_correction(ws.correction);
     } else {
-      fit = fit_increment_gain(corrected_model_->base(), batch, ridge, ws.increment_gain);
+      fit = fit_increment_gain(corrected_model_->base(), batch, ridge, ws.increment_gain, ws.residual_fit);
       ws.correction.setZero(corrected_model_->correction().rows(), corrected_model_->correction().cols());
       corrected_model_->set_correction(ws.correction, ws.increment_gain);
     }

@@ -44,6 +44,7 @@ struct UpdateWorkspace {
   int capacity = 0;
   Matrix correction;      ///< the residual correction [E F] of this update (residual_correction)
   Vector increment_gain;  ///< its increment gain s
+  ResidualFitWorkspace residual_fit;
   // Per rollout b.
   std::vector<std::unique_ptr<LinearizationWorkspace>> linearization;
   std::vector<LiftedSensitivities> lifted;

@@ -58,9 +58,8 @@ struct LearnerSettings {
   int output_anchor_batches = 0;
   /// Before each update, correct f_A by a fit of the batch's one-step residuals, and linearize
   /// and check on the corrected model (hygipo/residual_correction.hpp): "affine" (f_A + E x +
-  /// F u), "increment_scale" (f_A's increment scaled per state component), or "none". The fit
-  /// allocates its (n + m) × B·N transition matrices per update (the rest of the update
-  /// still does not allocate).
+  /// F u), "increment_scale" (f_A's increment scaled per state component), or "none". The fit's
+  /// buffers live in the update workspace: a steady-state update still allocates nothing.
   std::string residual_correction = "none";
   /// Ridge of that fit (> 0): relative to each standardized regressor's variance ("affine"),
   /// or the gain's shrinkage 1/(1 + ridge) ("increment_scale").

@@ -21,6 +21,8 @@
 #include <memory>
 #include <vector>
 
+#include <Eigen/Cholesky>
+
 #include "hygipo/interfaces.hpp"
 
 namespace hygipo {
@@ -63,6 +65,17 @@ struct ResidualFit {
   double residual_after = 0;   ///< Σ_t |d_t − mean d − [E F](z_t − mean z)|²
 };
 
+/// Buffers of the fits, sized by the first fit and reused: a fit on a batch of the same
+/// shape (transitions, varying regressors) allocates nothing.
+struct ResidualFitWorkspace {
+  Matrix z, increment, residual;  ///< per transition: [x; u], f_A's increment, the residual
+  Vector x_next, z_mean, d_mean, g_mean, scale;
+  std::vector<Index> used;        ///< regressors that vary
+  Matrix standardized, gram, rhs, weights;  ///< Ẑ, ẐẐᵀ + ridge·T·I, ẐD̄ᵀ, Wᵀ
+  Eigen::LLT<Matrix> gram_factor;
+  Matrix unexplained;             ///< what the correction leaves of the centred residuals
+};
+
 /// Fits [E F] to the one-step residuals of `base` along every finite trajectory of `batch`
 /// (z_t = [x_t; u_t], t = 0 … N−1) by ridge regression on standardized regressors:
 ///   min Σ_t |d̄_t − W ẑ_t|² + ridge · T · |W|²,  ẑ_j = (z_j − mean z_j) / std z_j,
@@ -70,10 +83,14 @@ struct ResidualFit {
 /// share of it is shrunk toward f_A). Regressors that do not vary are left uncorrected.
 /// Writes `correction` (n × (n + m)); with no transitions it is zero.
 ResidualFit fit_residual_correction(const NominalModel& base, const std::vector<Trajectory>& batch,
+                                    double ridge, Matrix& correction, ResidualFitWorkspace& ws);
+ResidualFit fit_residual_correction(const NominalModel& base, const std::vector<Trajectory>& batch,
                                     double ridge, Matrix& correction);
 /// The increment_scale form: per component i, s_i = cov(g_i, d_i) / ((1 + ridge) var(g_i)) with
 /// g = f_A(x_t, u_t) − x_t over the batch's transitions (0 where g_i does not vary). Writes
 /// `gain` (n).
+ResidualFit fit_increment_gain(const NominalModel& base, const std::vector<Trajectory>& batch,
+                               double ridge, Vector& gain, ResidualFitWorkspace& ws);
 ResidualFit fit_increment_gain(const NominalModel& base, const std::vector<Trajectory>& batch,
                                double ridge, Vector& gain);
 
