@@ -157,6 +157,19 @@ def test_resume_continues_bitwise_and_refuses_another_problem(tmp_path):
     assert resumed["summary"]["evaluations"] == full["summary"]["evaluations"]
 
 
+def test_sample_budget_ends_the_trial_and_is_part_of_the_problem(tmp_path):
+    # Without the realized check, a budget of 12 rollouts is 3 updates of 4, bitwise.
+    by_updates = train(_core.LinearModel(A, B), tmp_path / "u", updates=3)
+    by_budget = train(_core.LinearModel(A, B), tmp_path / "b", updates=1000, sample_budget=12)
+    np.testing.assert_array_equal(by_budget["final_policies"][0], by_updates["final_policies"][0])
+    assert [int(r["samples"]) for r in by_budget["metrics"][0]] == [0, 4, 8, 12]
+    assert by_budget["summary"]["protocol"]["sample_budget"] == 12
+    with pytest.raises(hygipo.InputError, match="trial.sample_budget"):
+        train(_core.LinearModel(A, B), tmp_path / "b", updates=1000, sample_budget=16, resume=True)
+    with pytest.raises(hygipo.InputError, match="sample_budget must be 0"):
+        train(_core.LinearModel(A, B), tmp_path / "small", sample_budget=3)
+
+
 def test_short_reacher_training_lowers_the_cost(tmp_path):
     pytest.importorskip("mujoco")
     import reacher
