@@ -173,6 +173,21 @@ TEST(QuadBenchmark, DoingNothingSinksAboutOneMetreFromWaypoints) {
   EXPECT_LT(mean, 1.3);
 }
 
+TEST(QuadBenchmark, TiltBoundIsALowerBoundOnTheBodyZAxisVerticalComponent) {
+  BenchmarkConfig c;
+  const Benchmark none = make_benchmark(c);
+  EXPECT_EQ(none.task.constrained_states().size(), 6u);  // v and ω only
+  c.task.max_tilt = 0.5;
+  const Benchmark tilted = make_benchmark(c);
+  EXPECT_DOUBLE_EQ(tilted.task.state_lower[layout::kRotation + 8], std::cos(0.5));
+  EXPECT_EQ(tilted.task.constrained_states().size(), 7u);
+  // Hover (R = I) satisfies it; a body tilted by 0.6 rad about x does not.
+  const Vector hover = tilted.task.initial_state;
+  EXPECT_GE(hover[layout::kRotation + 8], tilted.task.state_lower[layout::kRotation + 8]);
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(0.6, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  EXPECT_LT(R(2, 2), tilted.task.state_lower[layout::kRotation + 8]);
+}
+
 // f_A with the motor lag (state [x, F_T, τ_B]): Jacobians against central differences, hover
 // with the hover wrench an equilibrium, the wrench relaxing by e^{−h/τ} per step, and a lag
 // much shorter than the step reproducing the plain model.

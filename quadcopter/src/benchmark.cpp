@@ -120,6 +120,7 @@ Benchmark make_benchmark(const BenchmarkConfig& c) {
   t.state_upper.segment<3>(layout::kVelocity).setConstant(c.task.max_velocity);
   t.state_lower.segment<3>(layout::kAngularRate).setConstant(-c.task.max_angular_rate);
   t.state_upper.segment<3>(layout::kAngularRate).setConstant(c.task.max_angular_rate);
+  if (std::isfinite(c.task.max_tilt)) t.state_lower[layout::kRotation + 8] = std::cos(c.task.max_tilt);
   t.input_lower = Vector::Constant(m, -kInf);
   t.input_upper = Vector::Constant(m, kInf);
   t.validate(n, m);

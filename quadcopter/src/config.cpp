@@ -136,6 +136,8 @@ const SettingTable<C>& benchmark_fields() {
        +[](C& c) -> double& { return c.task.max_velocity; }, Range{0.0, kInf, true, false, true}},
       {"task.max_angular_rate", "rad/s", "|ω_i| bound on the predictions",
        +[](C& c) -> double& { return c.task.max_angular_rate; }, Range{0.0, kInf, true, false, true}},
+      {"task.max_tilt", "rad", "tilt bound on the predictions, R₃₃ ≥ cos(max_tilt) (inf: none)",
+       +[](C& c) -> double& { return c.task.max_tilt; }, Range{0.0, kInf, true, false, true}},
       {"policy.hidden_layers", "", "hidden layer widths of the MLP", +[](C& c) -> std::vector<int>& { return c.hidden_layers; },
        Range{1, 100000}},
   };

@@ -2,6 +2,8 @@
 // its validated loading from JSON, and the construction of f_A, f_R, policy, task and samplers.
 #pragma once
 
+#include <limits>
+
 #include <nlohmann/json.hpp>
 #include <memory>
 #include <string>
@@ -29,6 +31,9 @@ struct TaskConfig {
   double terminal_position_weight = 1000.0;            ///< P on p, 1/m²
   double max_velocity = 1.5;                           ///< |v_i| bound, m/s (inf = none)
   double max_angular_rate = 4.0;                       ///< |ω_i| bound, rad/s (inf = none)
+  /// Tilt bound, rad: the body z axis's world z component R₃₃ = cos(tilt) ≥ cos(max_tilt)
+  /// (inf = none). With thrust at most F_max, altitude holds up to acos(m g / F_max).
+  double max_tilt = std::numeric_limits<double>::infinity();
 };
 
 struct BenchmarkConfig {
