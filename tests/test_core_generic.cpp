@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <functional>
+#include <utility>
 
 #include "double_integrator.hpp"
 #include "hygipo/blas.hpp"
@@ -204,6 +205,22 @@ class PunishingSystem final : public RealSystem {
   ModelRealSystem inner_;
 };
 
+/// A trial run straight through, and the same trial stopped after `at` updates and resumed
+/// from that state by a new runner: {straight, resumed}.
+std::pair<TrialState, TrialState> run_and_resume(const Scenario& s, std::shared_ptr<const RealSystem> real,
+                                                 std::uint64_t seed, int at) {
+  TrialState straight = initial_state(s, seed);
+  TrialState resumed;
+  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial)
+      .run(straight, [&](const TrialState& t, const std::vector<Trajectory>&) {
+        if (t.completed_updates == at) resumed = t;
+      });
+  EXPECT_EQ(resumed.completed_updates, at);
+  TrialRunner(s.nominal, s.policy, std::move(real), s.task, s.refs, s.learner, s.trial)
+      .run(resumed, ignore_checkpoint);
+  return {std::move(straight), std::move(resumed)};
+}
+
 TEST(GenericCore, RealizedCheckRunResumesBitwise) {
   Scenario s;
   s.trial.updates = 10;
@@ -211,14 +228,8 @@ TEST(GenericCore, RealizedCheckRunResumesBitwise) {
   s.learner.trust_region.realized_increase_tolerance = 0.2;
   s.learner.trust_region.realized_check_rollouts = 2;
   auto real = std::make_shared<PunishingSystem>(s.real_model);
-  TrialState straight = initial_state(s, 5);
-  TrialState at_five;
-  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial)
-      .run(straight, [&](const TrialState& t, const std::vector<Trajectory>&) {
-        if (t.completed_updates == 5) at_five = t;
-      });
-  ASSERT_EQ(at_five.completed_updates, 5);
-  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(at_five, ignore_checkpoint);
+  auto [straight, at_five] = run_and_resume(s, real, 5, 5);
+  ASSERT_EQ(at_five.completed_updates, straight.completed_updates);
   EXPECT_TRUE(at_five.theta == straight.theta);
   ASSERT_EQ(at_five.history.size(), straight.history.size());
   int increased = 0, passed = 0;
@@ -273,12 +284,7 @@ TEST(GenericCore, SampleBudgetWithTheRealizedCheckSpendsWhatFailedChecksSaved) {
   s.learner.trust_region.realized_increase_tolerance = 0.2;
   s.learner.trust_region.realized_check_rollouts = 2;
   auto real = std::make_shared<PunishingSystem>(s.real_model);
-  TrialState straight = initial_state(s, 5);
-  TrialState at_five;
-  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial)
-      .run(straight, [&](const TrialState& t, const std::vector<Trajectory>&) {
-        if (t.completed_updates == 5) at_five = t;
-      });
+  auto [straight, at_five] = run_and_resume(s, real, 5, 5);
   int failed_checks = 0;
   for (const auto& m : straight.history) failed_checks += m.realized_check == RealizedCheck::Increased;
   ASSERT_GT(failed_checks, 0);
@@ -290,8 +296,6 @@ TEST(GenericCore, SampleBudgetWithTheRealizedCheckSpendsWhatFailedChecksSaved) {
   EXPECT_TRUE(straight.previous_theta.size() == 0) << "the final policy is one the real system flew";
   EXPECT_EQ(straight.termination, TrialTermination::Completed);
   // Resumed mid-way, the budget ends the trial at the same update, bit for bit.
-  ASSERT_EQ(at_five.completed_updates, 5);
-  TrialRunner(s.nominal, s.policy, real, s.task, s.refs, s.learner, s.trial).run(at_five, ignore_checkpoint);
   ASSERT_EQ(at_five.history.size(), straight.history.size());
   EXPECT_TRUE(at_five.theta == straight.theta);
   // Too small a budget for one checked step is refused.
