@@ -117,8 +117,9 @@ class TrialRunner {
               TrialSettings trial);
 
   /// Evaluates the initial θ if the history is empty, then runs updates until `updates` are
-  /// done, the sample budget is spent, or the trial stops. After every evaluation point, `on_checkpoint(state, tests)` runs
-  /// with the test rollouts that were just scored (in the order of state.test_references).
+  /// done, the sample budget is spent, or the trial stops. After every evaluation point,
+  /// `on_checkpoint(state, tests)` runs with the test rollouts that were just scored (in the
+  /// order of state.test_references).
   using CheckpointFn = std::function<void(const TrialState&, const std::vector<Trajectory>&)>;
   void run(TrialState& state, const CheckpointFn& on_checkpoint);
 
@@ -142,7 +143,8 @@ class TrialRunner {
   std::vector<Trajectory> training_batch(TrialState& s, IterationMetrics& m);
   /// One update without the realized check (the paper's loop).
   void plain_update(TrialState& s, IterationMetrics& m);
-  /// One update with the realized check (docs/algorithm.md, "Realized check").
+  /// One update with the realized check (docs/algorithm.md, "Realized check"); the `last`
+  /// update only checks the pending step and takes no new one.
   void checked_update(TrialState& s, IterationMetrics& m, bool last);
   /// Whether update `update` (about to run; s.history ends with the one before) is the last.
   bool last_update(const TrialState& s, int update) const;
