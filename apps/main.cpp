@@ -83,6 +83,10 @@ int main(int argc, char** argv) {
       ->check(integer_in(0, kMaxSeed, " (the range of experiment.seed)"));
   t->add_option("--threads", train.threads, "Worker threads (default 2; resume: the run's)")
       ->check(integer_in(1, kMaxThreads, ""));
+  t->add_option("--concurrent-trials", train.concurrent_trials,
+                "Trials run at once, sharing the threads (default: min(threads, trials) when the "
+                "real system flies rollouts concurrently, else 1); changes timings, not results")
+      ->check(integer_in(1, kMaxThreads, ""));
   t->add_option("--trials", train.trials, "Override experiment.trials")
       ->check(integer_in(1, kMaxTrials, " (the range of experiment.trials)"));
   t->add_option("--updates", train.updates, "Override experiment.updates")

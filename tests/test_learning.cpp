@@ -213,6 +213,55 @@ TEST(QuadLearning, ThreadCountDoesNotChangeResults) {
   EXPECT_EQ(slurp(base / "t1/trial_0/test_trajectories.csv"), slurp(base / "t2/trial_0/test_trajectories.csv"));
 }
 
+// Trials run concurrently (the default for the built-in f_R with --threads 2) write the files of
+// a run that takes them one after another, bitwise.
+TEST(QuadLearning, ConcurrentTrialsWriteTheSequentialRunsFiles) {
+  const ScratchDir scratch("concurrent");
+  const fs::path& base = scratch.base;
+  const std::string common =
+      scratch.config(R"({"experiment": {"trials": 3, "updates": 2, "test_waypoints": 4}})") +
+      " --threads 2 --no-plots --quiet --seed 11";
+  ASSERT_EQ(run("train " + common + " --concurrent-trials 1 --out " + (base / "one").string()), 0);
+  ASSERT_EQ(run("train " + common + " --concurrent-trials 2 --out " + (base / "two").string()), 0);
+  for (const char* t : {"trial_0", "trial_1", "trial_2"}) {
+    EXPECT_EQ(slurp(base / "one" / t / "final_policy.json"), slurp(base / "two" / t / "final_policy.json")) << t;
+    EXPECT_EQ(metrics_without_timings(base / "one" / t / "metrics.csv"),
+              metrics_without_timings(base / "two" / t / "metrics.csv")) << t;
+    EXPECT_EQ(slurp(base / "one" / t / "test_trajectories.csv"),
+              slurp(base / "two" / t / "test_trajectories.csv")) << t;
+  }
+}
+
+// A trial that fails while another runs (here: a corrupt checkpoint met on --resume) ends the
+// run with an error; the other trial stops at a checkpoint, so nothing it computed is lost and
+// the run, once repaired, resumes to the uninterrupted run's files.
+TEST(QuadLearning, AConcurrentTrialsFailureStopsTheRunAtACheckpoint) {
+  const ScratchDir scratch("concurrent_fail");
+  const fs::path& base = scratch.base;
+  const std::string common =
+      scratch.config(R"({"experiment": {"trials": 2, "updates": 3, "test_waypoints": 4}})") +
+      " --threads 2 --no-plots --quiet --seed 4";
+  ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
+  ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 1"), 3);
+  const fs::path bad = base / "cut" / "trial_1" / "checkpoint.json";
+  fs::create_directories(bad.parent_path());
+  std::ofstream(bad) << "{not json";
+  const std::string resume = "train --resume " + (base / "cut").string() + " --no-plots --quiet";
+  const int rc = run(resume + " --concurrent-trials 2");
+  EXPECT_NE(rc, 0);
+  EXPECT_NE(rc, 3);
+  EXPECT_FALSE(fs::exists(base / "cut" / "summary.json"));
+  const std::string trial0 = slurp(base / "cut" / "trial_0" / "checkpoint.json");
+  EXPECT_NE(trial0.find("\"completed_updates\""), std::string::npos);
+  fs::remove(bad);
+  ASSERT_EQ(run(resume), 0);
+  for (const char* t : {"trial_0", "trial_1"}) {
+    EXPECT_EQ(slurp(base / "full" / t / "final_policy.json"), slurp(base / "cut" / t / "final_policy.json")) << t;
+    EXPECT_EQ(metrics_without_timings(base / "full" / t / "metrics.csv"),
+              metrics_without_timings(base / "cut" / t / "metrics.csv")) << t;
+  }
+}
+
 // The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
 // from the trial seed, the update and the rollout index: an interrupted run resumes bitwise.
 TEST(QuadLearning, HardwareProtocolResumesBitwise) {

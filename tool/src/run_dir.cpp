@@ -100,16 +100,17 @@ double learner_memory_bytes(std::int64_t parameters, std::int64_t sensitivity_ro
   return 8.0 * k * (kDenseMatricesPerUpdate * k + static_cast<double>(sensitivity_rows));
 }
 
+double memory_available_bytes() {
+  if (const char* env = std::getenv("HYGIPO_MEMORY_LIMIT_BYTES")) return std::strtod(env, nullptr);
+  const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);
+  if (pages <= 0 || page <= 0) return 0;
+  return static_cast<double>(pages) * static_cast<double>(page);
+}
+
 void check_learner_fits_memory(std::int64_t parameters, std::int64_t sensitivity_rows,
                                const std::vector<int>& hidden_layers) {
-  double available = 0;
-  if (const char* env = std::getenv("HYGIPO_MEMORY_LIMIT_BYTES")) {
-    available = std::strtod(env, nullptr);
-  } else {
-    const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);
-    if (pages <= 0 || page <= 0) return;  // unknown: do not guess
-    available = static_cast<double>(pages) * static_cast<double>(page);
-  }
+  const double available = memory_available_bytes();
+  if (available <= 0) return;  // unknown: do not guess
   const double need = learner_memory_bytes(parameters, sensitivity_rows);
   if (need <= available) return;
   std::string layers;

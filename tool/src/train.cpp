@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <map>
 #include <optional>
 #include <sstream>
 #include <thread>
@@ -102,39 +103,85 @@ bool directory_has_files(const fs::path& p) {
   return fs::exists(p, ec) && fs::is_directory(p, ec) && !fs::is_empty(p, ec);
 }
 
+/// θ's parameter count; throws (naming policy.hidden_layers) when it does not fit an int.
+std::int64_t policy_parameters(const quad::BenchmarkConfig& cfg) {
+  std::vector<std::int64_t> layers{quad::layout::kStateDim + 3};
+  for (int w : cfg.hidden_layers) layers.push_back(w);
+  layers.push_back(quad::layout::kInputDim);
+  return mlp_parameter_count(layers, "policy.hidden_layers");
+}
+
+/// The learner's size: θ's parameter count and the sensitivity rows of an update.
+struct LearnerSize {
+  std::int64_t parameters = 0, sensitivity_rows = 0;
+};
+LearnerSize learner_size(const quad::BenchmarkConfig& cfg, const TaskSpec& t) {
+  const auto per_step = static_cast<std::int64_t>(t.cost_components().size() +
+                                                  t.constrained_states().size() +
+                                                  t.constrained_inputs().size());
+  return {policy_parameters(cfg),
+          static_cast<std::int64_t>(t.horizon) *
+              (cfg.trial.batch_size * per_step + static_cast<std::int64_t>(t.cost_components().size()))};
+}
+
 /// Refuses (naming policy.hidden_layers) a network whose parameter count does not fit an int,
 /// or whose learner does not fit into memory; then builds the benchmark (which allocates
 /// nothing of the network's size). Runs before the output directory is created.
 quad::Benchmark checked_benchmark(const quad::BenchmarkConfig& cfg) {
-  std::vector<std::int64_t> layers{quad::layout::kStateDim + 3};
-  for (int w : cfg.hidden_layers) layers.push_back(w);
-  layers.push_back(quad::layout::kInputDim);
-  const std::int64_t k = mlp_parameter_count(layers, "policy.hidden_layers");
+  (void)policy_parameters(cfg);
   quad::Benchmark bench = quad::make_benchmark(cfg);
-  const TaskSpec& t = bench.task;
-  const auto per_step = static_cast<std::int64_t>(t.cost_components().size() +
-                                                  t.constrained_states().size() +
-                                                  t.constrained_inputs().size());
-  const std::int64_t rows = static_cast<std::int64_t>(t.horizon) *
-                            (cfg.trial.batch_size * per_step +
-                             static_cast<std::int64_t>(t.cost_components().size()));
-  check_learner_fits_memory(k, rows, cfg.hidden_layers);
+  const LearnerSize size = learner_size(cfg, bench.task);
+  check_learner_fits_memory(size.parameters, size.sensitivity_rows, cfg.hidden_layers);
   return bench;
 }
 
+/// --concurrent-trials, with 0 (automatic) resolved: min(threads, trials) for a real system
+/// that flies rollouts concurrently, as many as fit into memory; 1 with --stop-after-updates
+/// (which then stops at the same update as a run one trial at a time).
+int concurrent_trials(const TrainOptions& o, const quad::BenchmarkConfig& cfg,
+                      const quad::Benchmark& bench) {
+  if (o.concurrent_trials > 0) {
+    if (o.concurrent_trials > 1 && !bench.real->concurrent_rollouts())
+      throw InputError("--concurrent-trials " + std::to_string(o.concurrent_trials) +
+                       ": this config's real system flies one rollout at a time, so its trials "
+                       "cannot run concurrently; use --concurrent-trials 1 or leave it out");
+    if (o.concurrent_trials > 1 && o.stop_after_updates >= 0)
+      throw InputError("--stop-after-updates needs --concurrent-trials 1 (or leave it out)");
+    return o.concurrent_trials;
+  }
+  if (o.stop_after_updates >= 0 || !bench.real->concurrent_rollouts()) return 1;
+  int n = std::max(1, std::min(cfg.trial.threads, cfg.trials));
+  const double available = memory_available_bytes();
+  const LearnerSize size = learner_size(cfg, bench.task);
+  const double per_trial = learner_memory_bytes(size.parameters, size.sensitivity_rows);
+  while (n > 1 && available > 0 && n * per_trial > available) --n;
+  return n;
+}
+
+/// Where one trial stands: its completed updates and whether its checkpoint holds them.
+struct TrialProgress {
+  int completed = 0;
+  bool saved = false;
+};
+
 /// "during trial 2/3 after 4 of 10 updates; …saved in DIR/trial_1/checkpoint.json. Continue
 /// with: hygipo train --resume DIR" — what SIGINT/SIGTERM print (install_interrupt_handlers).
-std::string where_the_run_stands(const fs::path& dir, int trial, int trials, int completed,
-                                 int updates, bool saved) {
-  std::string m = "during trial " + std::to_string(trial + 1) + "/" + std::to_string(trials) +
-                  " after " + std::to_string(completed) + " of " + std::to_string(updates) +
-                  " update(s) of that trial; ";
-  if (saved)
-    m += "the state after update " + std::to_string(completed) + " is saved in " +
-         (dir / ("trial_" + std::to_string(trial)) / "checkpoint.json").string();
-  else
-    m += "the run's settings are saved in " + dir.string();
-  return m + ". Continue with: hygipo train --resume " + shell_quote(dir.string());
+/// With several trials in flight, one such clause per trial.
+std::string where_the_run_stands(const fs::path& dir, const std::map<int, TrialProgress>& in_flight,
+                                 int trials, int updates) {
+  std::string m;
+  for (const auto& [trial, p] : in_flight) {
+    m += "during trial " + std::to_string(trial + 1) + "/" + std::to_string(trials) + " after " +
+         std::to_string(p.completed) + " of " + std::to_string(updates) +
+         " update(s) of that trial; ";
+    if (p.saved)
+      m += "the state after update " + std::to_string(p.completed) + " is saved in " +
+           (dir / ("trial_" + std::to_string(trial)) / "checkpoint.json").string();
+    else
+      m += "the run's settings are saved in " + dir.string();
+    m += ". ";
+  }
+  return m + "Continue with: hygipo train --resume " + shell_quote(dir.string());
 }
 
 }  // namespace
@@ -243,18 +290,27 @@ int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::
                                      const fs::path& tdir) {
     write_test_trajectories(st, tests, bench, tdir);
   };
+  std::map<int, TrialProgress> in_flight;  // trials started and not yet finished
   loop.write_trial_files = [&](const TrialState& st, const fs::path& tdir) {
     if (!st.stop_message().empty())
       std::cerr << "hygipo: trial " << st.trial << ": " << st.stop_message() << "\n";
     write_trial_outputs(st, bench, tdir);
+    // A finished trial leaves the message once another one is still in flight.
+    if (in_flight.size() > 1) {
+      in_flight.erase(st.trial);
+      set_interrupt_message(where_the_run_stands(dir, in_flight, cfg.trials, cfg.trial.updates));
+    } else {
+      in_flight.erase(st.trial);
+    }
   };
   loop.before_trial = [&](int trial) {
     if (trial > 0 && o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates)
       throw StopRequested{};
   };
+  loop.concurrent_trials = concurrent_trials(o, cfg, bench);
   loop.on_progress = [&](int trial, int completed, bool saved) {
-    set_interrupt_message(
-        where_the_run_stands(dir, trial, cfg.trials, completed, cfg.trial.updates, saved));
+    in_flight[trial] = {completed, saved};
+    set_interrupt_message(where_the_run_stands(dir, in_flight, cfg.trials, cfg.trial.updates));
   };
   loop.on_evaluation = [&](const TrialState& st) {
     const IterationMetrics& m = st.history.back();

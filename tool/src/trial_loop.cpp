@@ -1,5 +1,11 @@
 #include "hygipo/trial_loop.hpp"
 
+#include <algorithm>
+#include <atomic>
+#include <exception>
+#include <mutex>
+#include <thread>
+
 #include "hygipo/io.hpp"
 #include "hygipo/policy_file.hpp"
 #include "hygipo/qp_export.hpp"
@@ -57,14 +63,39 @@ QpObserver qp_exporter(const std::string& dir, int trial, const TrialState& stat
   };
 }
 
+namespace {
+
+/// Thrown into a trial's checkpoint callback when another trial failed: ends that trial
+/// after its checkpoint is on disk.
+struct OtherTrialFailed {};
+
+}  // namespace
+
 std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) {
-  std::vector<TrialState> states;
-  for (int trial = 0; trial < l.trials; ++trial) {
-    if (l.before_trial) l.before_trial(trial);
+  const int workers = std::max(1, std::min(l.concurrent_trials, l.trials));
+  if (workers > 1 && !l.real->concurrent_rollouts())
+    throw InputError("concurrent trials need a real system that flies rollouts concurrently; "
+                     "this one does not: run the trials one after another (1 at a time)");
+  TrialSettings trial_settings = l.trial;
+  LearnerSettings learner_settings = l.learner;
+  trial_settings.threads = std::max(1, l.trial.threads / workers);
+  learner_settings.threads = trial_settings.threads;
+
+  std::vector<TrialState> states(static_cast<size_t>(l.trials));
+  std::mutex callbacks;  // the loop's callbacks run one at a time
+  std::atomic<int> next_trial{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr first_error;
+
+  auto run_one = [&](int trial) {
+    {
+      const std::lock_guard<std::mutex> lock(callbacks);
+      if (l.before_trial) l.before_trial(trial);
+    }
     const fs::path tdir = dir / ("trial_" + std::to_string(trial));
     create_directories_or_explain(tdir.string());
     const fs::path ckpt = tdir / "checkpoint.json";
-    TrialState s;
+    TrialState& s = states[static_cast<size_t>(trial)];
     const bool resumed = fs::exists(ckpt);
     if (resumed) {
       s = io::trial_state_from_json(read_json_file(ckpt.string(), "checkpoint"), ckpt.string());
@@ -76,23 +107,56 @@ std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) 
       s = initial_trial_state(trial, l.seed + static_cast<std::uint64_t>(trial), *l.policy,
                               *l.test_references, l.trial.test_references, l.learner.trust_region);
     }
-    if (l.on_progress) l.on_progress(trial, s.completed_updates, resumed);
+    {
+      const std::lock_guard<std::mutex> lock(callbacks);
+      if (l.on_progress) l.on_progress(trial, s.completed_updates, resumed);
+    }
     if (!s.finished()) {
-      TrialRunner runner(l.nominal, l.policy, l.real, l.task, l.training_references, l.learner,
-                         l.trial);
+      TrialRunner runner(l.nominal, l.policy, l.real, l.task, l.training_references,
+                         learner_settings, trial_settings);
       if (!l.export_qp_dir.empty()) runner.set_qp_observer(qp_exporter(l.export_qp_dir, trial, s));
       runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
-        if (st.finished() && l.write_test_trajectories) l.write_test_trajectories(st, tests, tdir);
+        if (st.finished() && l.write_test_trajectories) {
+          const std::lock_guard<std::mutex> held(callbacks);
+          l.write_test_trajectories(st, tests, tdir);
+        }
         write_text_file_atomic(ckpt.string(), io::trial_state_to_json(st).dump() + "\n");
         write_text_file_atomic((tdir / "metrics.csv").string(), io::metrics_csv(st));
-        if (l.on_progress) l.on_progress(trial, st.completed_updates, true);
-        if (l.on_evaluation) l.on_evaluation(st);
+        {
+          const std::lock_guard<std::mutex> held(callbacks);
+          if (l.on_progress) l.on_progress(trial, st.completed_updates, true);
+          if (l.on_evaluation) l.on_evaluation(st);
+        }
+        if (failed.load() && !st.finished()) throw OtherTrialFailed{};
       });
     }
     write_policy_file((tdir / "final_policy.json").string(), *l.policy, s.theta);
+    const std::lock_guard<std::mutex> lock(callbacks);
     if (l.write_trial_files) l.write_trial_files(s, tdir);
-    states.push_back(std::move(s));
+  };
+
+  auto work = [&] {
+    for (int trial = next_trial++; trial < l.trials && !failed.load(); trial = next_trial++) {
+      try {
+        run_one(trial);
+      } catch (const OtherTrialFailed&) {
+        return;
+      } catch (...) {
+        const std::lock_guard<std::mutex> lock(callbacks);
+        if (!first_error) first_error = std::current_exception();
+        failed.store(true);
+        return;
+      }
+    }
+  };
+  if (workers == 1) {
+    work();
+  } else {
+    std::vector<std::thread> pool;
+    for (int w = 0; w < workers; ++w) pool.emplace_back(work);
+    for (std::thread& t : pool) t.join();
   }
+  if (first_error) std::rethrow_exception(first_error);
   return states;
 }
 

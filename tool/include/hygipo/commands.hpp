@@ -13,6 +13,8 @@ struct TrainOptions {
   std::string resume_dir;   ///< --resume (continue a run)
   long long seed = -1;      ///< --seed (-1: config's)
   int threads = 0;          ///< --threads (0: default/recorded)
+  /// --concurrent-trials: trials run at once, sharing --threads (0: automatic).
+  int concurrent_trials = 0;
   int trials = 0;           ///< --trials override (0: config's)
   int updates = -1;         ///< --updates override (-1: config's)
   /// --set KEY=VALUE overrides of config entries (dotted keys, JSON values), in order.

@@ -48,6 +48,9 @@ class RunDirectory {
 /// `hygipo train` is 361 MB.
 inline constexpr int kDenseMatricesPerUpdate = 5;
 double learner_memory_bytes(std::int64_t parameters, std::int64_t sensitivity_rows);
+/// The machine's physical memory in bytes (`HYGIPO_MEMORY_LIMIT_BYTES` in the environment
+/// replaces it); 0 when unknown.
+double memory_available_bytes();
 /// Refuses (InputError naming policy.hidden_layers, the parameter count and the memory
 /// needed) a network whose learner would not fit into the machine's physical memory.
 /// `HYGIPO_MEMORY_LIMIT_BYTES` in the environment replaces the physical memory (tests).

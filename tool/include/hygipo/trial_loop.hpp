@@ -33,6 +33,12 @@ struct TrialProblem {
 struct TrialLoop : TrialProblem {
   /// Non-empty: every update QP goes there (io/include/hygipo/qp_export.hpp).
   std::string export_qp_dir;
+  /// Trials run at once, each on max(1, trial.threads / concurrent_trials) threads. A trial's
+  /// results do not depend on its thread count, so this changes timings only. Values above 1
+  /// need a real system that flies rollouts concurrently (RealSystem::concurrent_rollouts).
+  int concurrent_trials = 1;
+
+  // The callbacks run one at a time (under one lock) when trials run concurrently.
 
   /// The final evaluation's scored test rollouts → trial_<t>/test_trajectories.csv (written
   /// before the checkpoint that says "finished", so they are never flown again).
@@ -49,7 +55,9 @@ struct TrialLoop : TrialProblem {
   std::function<void(int, int, bool)> on_progress;
 };
 
-/// Runs (or continues) every trial of `loop` in `dir` and returns their final states.
+/// Runs (or continues) every trial of `loop` in `dir` and returns their final states (in trial
+/// order). With concurrent trials, the first exception a trial throws stops the others at
+/// their next checkpoint (so nothing they computed is lost) and is rethrown here.
 std::vector<TrialState> run_trial_loop(const std::filesystem::path& dir, const TrialLoop& loop);
 
 /// QP observer writing every QP of trial `trial` under `dir` as
