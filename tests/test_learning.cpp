@@ -30,6 +30,33 @@ TEST(QuadLearning, ShortSeededRunLowersTestDistance) {
   for (const auto& m : st.history) EXPECT_EQ(m.test_diverged, 0);
 }
 
+// TrialRunner::set_threads between updates (what concurrent trials do when a worker runs out
+// of trials) changes no result: 1, 2, 1, … threads give the run of 1 thread throughout.
+TEST(QuadLearning, ChangingTheThreadCountBetweenUpdatesChangesNoResult) {
+  quad::BenchmarkConfig cfg;
+  cfg.trial.updates = 4;
+  cfg.trial.test_references = 4;
+  cfg.trial.threads = 1;
+  cfg.learner.threads = 1;
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  auto run_with = [&](bool alternate) {
+    TrialRunner runner(b.nominal, b.policy, b.real, b.task, b.waypoints, cfg.learner, cfg.trial);
+    TrialState st = initial_trial_state(0, 2, *b.policy, *b.waypoints, cfg.trial.test_references,
+                                        cfg.learner.trust_region);
+    runner.run(st, [&](const TrialState& s, const std::vector<Trajectory>&) {
+      if (alternate) runner.set_threads(s.completed_updates % 2 == 0 ? 2 : 1);
+    });
+    return st;
+  };
+  const TrialState fixed = run_with(false), alternating = run_with(true);
+  ASSERT_EQ(fixed.history.size(), alternating.history.size());
+  EXPECT_EQ(fixed.theta, alternating.theta);
+  for (size_t i = 0; i < fixed.history.size(); ++i) {
+    EXPECT_EQ(fixed.history[i].terminal_mean, alternating.history[i].terminal_mean) << i;
+    EXPECT_EQ(fixed.history[i].test_cost, alternating.history[i].test_cost) << i;
+  }
+}
+
 std::string slurp(const fs::path& p) {
   std::ifstream in(p);
   std::stringstream ss;

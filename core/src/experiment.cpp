@@ -89,6 +89,11 @@ TrialRunner::TrialRunner(std::shared_ptr<const NominalModel> model,
   validate_realized_check(trial_, check_);
 }
 
+void TrialRunner::set_threads(int threads) {
+  learner_.set_threads(threads);
+  trial_.threads = threads;
+}
+
 void validate_realized_check(const TrialSettings& trial, const TrustRegionSettings& trust_region) {
   if (!trust_region.realized_check_on()) return;
   const int r = trust_region.realized_check_rollouts, b = trial.batch_size;

@@ -72,6 +72,12 @@ Learner::Learner(UpdateProblem problem, int max_batch_size)
 
 Learner::~Learner() = default;
 
+void Learner::set_threads(int threads) {
+  if (threads < 1) throw SettingError("threads", "must be >= 1");
+  problem_.settings.threads = threads;
+  ws_->reserve_threads(problem_);
+}
+
 int output_pair_stride(int horizon) { return std::max(1, horizon / 10); }
 
 void OutputAnchors::add_batch(const std::vector<Trajectory>& batch, int horizon, int max_batches) {

@@ -128,8 +128,13 @@ UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
   theta_trial.resize(k);
   step.resize(k);
   Hz.resize(k);
-  for (int t = 0; t < p.settings.threads; ++t) thread_scratch.push_back(make_scratch(*p.policy));
+  reserve_threads(p);
   reserve_batch(p, max_batch_size);
+}
+
+void UpdateWorkspace::reserve_threads(const UpdateProblem& p) {
+  while (static_cast<int>(thread_scratch.size()) < p.settings.threads)
+    thread_scratch.push_back(make_scratch(*p.policy));
 }
 
 void UpdateWorkspace::reserve_batch(const UpdateProblem& p, int batch_size) {

@@ -40,6 +40,8 @@ struct UpdateWorkspace {
   UpdateWorkspace(const UpdateProblem& problem, int max_batch_size);
   /// Grows the per-rollout buffers to hold `batch_size` rollouts (allocates only when larger).
   void reserve_batch(const UpdateProblem& problem, int batch_size);
+  /// Grows the per-thread storage to problem.settings.threads threads.
+  void reserve_threads(const UpdateProblem& problem);
 
   int capacity = 0;
   Matrix correction;      ///< the residual correction [E F] of this update (residual_correction)

@@ -84,6 +84,10 @@ std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) 
   std::vector<TrialState> states(static_cast<size_t>(l.trials));
   std::mutex callbacks;  // the loop's callbacks run one at a time
   std::atomic<int> next_trial{0};
+  // Workers that may still take a trial: when one has no trial left, the others' next updates
+  // share its threads.
+  std::atomic<int> working{workers};
+  const auto threads_now = [&] { return std::max(1, l.trial.threads / std::max(1, working.load())); };
   std::atomic<bool> failed{false};
   std::exception_ptr first_error;
 
@@ -114,6 +118,7 @@ std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) 
     if (!s.finished()) {
       TrialRunner runner(l.nominal, l.policy, l.real, l.task, l.training_references,
                          learner_settings, trial_settings);
+      runner.set_threads(threads_now());
       if (!l.export_qp_dir.empty()) runner.set_qp_observer(qp_exporter(l.export_qp_dir, trial, s));
       runner.run(s, [&](const TrialState& st, const std::vector<Trajectory>& tests) {
         if (st.finished() && l.write_test_trajectories) {
@@ -128,6 +133,7 @@ std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) 
           if (l.on_evaluation) l.on_evaluation(st);
         }
         if (failed.load() && !st.finished()) throw OtherTrialFailed{};
+        runner.set_threads(threads_now());
       });
     }
     write_policy_file((tdir / "final_policy.json").string(), *l.policy, s.theta);
@@ -140,14 +146,15 @@ std::vector<TrialState> run_trial_loop(const fs::path& dir, const TrialLoop& l) 
       try {
         run_one(trial);
       } catch (const OtherTrialFailed&) {
-        return;
+        break;
       } catch (...) {
         const std::lock_guard<std::mutex> lock(callbacks);
         if (!first_error) first_error = std::current_exception();
         failed.store(true);
-        return;
+        break;
       }
     }
+    --working;
   };
   if (workers == 1) {
     work();

@@ -131,6 +131,9 @@ class TrialRunner {
   std::vector<Trajectory> rollouts(const Vector& theta, const std::vector<Vector>& refs,
                                    std::uint64_t seed_base = 0) const;
 
+  /// The threads of the next updates and rollouts (≥ 1; changes no result).
+  void set_threads(int threads);
+
   /// Forwards to the learner: called after every QP solve of this runner's updates.
   void set_qp_observer(QpObserver observer) { learner_.set_qp_observer(std::move(observer)); }
 

@@ -141,6 +141,9 @@ class Learner {
               UpdateSummary& out);
   UpdateSummary update(const std::vector<Trajectory>& batch, Vector& theta);
 
+  /// The threads of the next updates (≥ 1). No result depends on it (fixed reduction order).
+  void set_threads(int threads);
+
   /// Called after every QP solve (e.g. `hygipo train --export-qp`); empty: none.
   void set_qp_observer(QpObserver observer) { qp_observer_ = std::move(observer); }
 

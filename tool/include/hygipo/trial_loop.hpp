@@ -33,8 +33,10 @@ struct TrialProblem {
 struct TrialLoop : TrialProblem {
   /// Non-empty: every update QP goes there (io/include/hygipo/qp_export.hpp).
   std::string export_qp_dir;
-  /// Trials run at once, each on max(1, trial.threads / concurrent_trials) threads. A trial's
-  /// results do not depend on its thread count, so this changes timings only. Values above 1
+  /// Trials run at once, each on max(1, trial.threads / concurrent_trials) threads; once no
+  /// trial is left to start, a running trial's next updates take the threads of the workers
+  /// that stopped. A trial's results do not depend on its thread count, so this changes
+  /// timings only. Values above 1
   /// need a real system that flies rollouts concurrently (RealSystem::concurrent_rollouts).
   int concurrent_trials = 1;
 
