@@ -51,13 +51,14 @@ def _read_metrics(path: str) -> list[dict[str, Any]]:
 def train(config: str | Mapping[str, Any] = "", out: str | None = None, *, seed: int | None = None,
           trials: int | None = None, updates: int | None = None, threads: int = 2,
           overrides: Sequence[str] = (), quiet: bool = True, plots: bool = False,
-          resume: str | None = None) -> dict[str, Any]:
+          resume: str | None = None, concurrent_trials: int = 0) -> dict[str, Any]:
     """Runs the HyGIPO experiment exactly as ``hygipo train`` does and returns its results.
 
     ``config`` is a config file path or a dict with the same keys (``configs/paper_sim.json``).
     ``out`` is the (new) output directory; a temporary one is used when it is None. Returns
     ``{"out": dir, "summary": summary.json, "metrics": [per-trial metrics rows],
     "final_policies": [θ per trial]}``. Bad input raises ``hygipo.InputError`` (a ValueError).
+    ``concurrent_trials`` is ``--concurrent-trials`` (0: automatic; changes timings only).
     """
     tmp_config = None
     if resume is None:
@@ -75,7 +76,7 @@ def train(config: str | Mapping[str, Any] = "", out: str | None = None, *, seed:
                        resume=resume or "", seed=-1 if seed is None else int(seed),
                        threads=int(threads), trials=int(trials or 0),
                        updates=-1 if updates is None else int(updates), overrides=list(overrides),
-                       quiet=quiet, no_plots=True)
+                       quiet=quiet, no_plots=True, concurrent_trials=int(concurrent_trials))
     finally:
         if tmp_config:
             os.remove(tmp_config)

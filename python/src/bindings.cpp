@@ -318,7 +318,7 @@ class BatchSimulator {
 int train_entry(const std::string& config_path, const std::string& out_dir,
                 const std::string& resume_dir, long long seed, int threads, int trials,
                 int updates, const std::vector<std::string>& overrides, bool quiet,
-                bool no_plots) {
+                bool no_plots, int concurrent_trials) {
   app::TrainOptions o;
   o.config_path = config_path;
   o.out_dir = out_dir;
@@ -330,6 +330,7 @@ int train_entry(const std::string& config_path, const std::string& out_dir,
   o.overrides = overrides;
   o.quiet = quiet;
   o.no_plots = no_plots;
+  o.concurrent_trials = concurrent_trials;
   py::gil_scoped_release release;
   return app::run_train(o);
 }
@@ -385,7 +386,8 @@ PYBIND11_MODULE(_core, m) {
         py::arg("resume") = "", py::arg("seed") = -1, py::arg("threads") = 0,
         py::arg("trials") = 0, py::arg("updates") = -1,
         py::arg("overrides") = std::vector<std::string>{}, py::arg("quiet") = true,
-        py::arg("no_plots") = true, "The CLI's `hygipo train` (same code path).");
+        py::arg("no_plots") = true, py::arg("concurrent_trials") = 0,
+        "The CLI's `hygipo train` (same code path).");
   register_user_api(m);
   register_qp_api(m);
 }

@@ -73,3 +73,15 @@ def test_simulator_update_returns_the_qp_it_solved(paper_config):
         np.testing.assert_allclose(r["theta"] - theta, z, rtol=0, atol=1e-14)
     with pytest.raises(Exception, match="B × 3"):
         sim.update(theta, np.zeros((4, 2)), 1)
+
+
+def test_concurrent_trials_is_passed_through_and_checked(tmp_path, paper_config):
+    one = hygipo.train(paper_config, str(tmp_path / "one"), seed=3, trials=2, threads=2,
+                       overrides=SMALL, concurrent_trials=1)
+    two = hygipo.train(paper_config, str(tmp_path / "two"), seed=3, trials=2, threads=2,
+                       overrides=SMALL, concurrent_trials=2)
+    assert len(one["final_policies"]) == 2
+    for a, b in zip(one["final_policies"], two["final_policies"]):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(hygipo.InputError, match="concurrent trials -1"):
+        hygipo.train(paper_config, str(tmp_path / "bad"), overrides=SMALL, concurrent_trials=-1)

@@ -140,6 +140,9 @@ quad::Benchmark checked_benchmark(const quad::BenchmarkConfig& cfg) {
 /// (which then stops at the same update as a run one trial at a time).
 int concurrent_trials(const TrainOptions& o, const quad::BenchmarkConfig& cfg,
                       const quad::Benchmark& bench) {
+  if (o.concurrent_trials < 0)
+    throw InputError("concurrent trials " + std::to_string(o.concurrent_trials) +
+                     ": must be 0 (automatic) or at least 1");
   if (o.concurrent_trials > 0) {
     if (o.concurrent_trials > 1 && !bench.real->concurrent_rollouts())
       throw InputError("--concurrent-trials " + std::to_string(o.concurrent_trials) +
