@@ -174,7 +174,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
   if (low_rank)
     ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g, problem_.settings.threads);
   else
-    ws.qp.setup(ws.qp_hessian, ws.quadratic.g);
+    ws.qp.setup(ws.qp_hessian, ws.quadratic.g, problem_.settings.threads);
   const double setup_seconds = seconds_since(t0);
   rec.qp_solve_seconds += setup_seconds;
   rec.measured_cost = ws.quadratic.c0;

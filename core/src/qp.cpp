@@ -82,7 +82,7 @@ struct QpSolver::Impl {
   std::vector<char> is_free;
   std::vector<Index> free_sorted;
 
-  void setup(const Matrix& H_, const Vector& g_) {
+  void setup(const Matrix& H_, const Vector& g_, int threads) {
     H = &H_;
     g = &g_;
     warm.valid = false;
@@ -90,7 +90,7 @@ struct QpSolver::Impl {
     factored = false;
     if (!finite) return;
     factor = H_;  // same size after the first setup: no reallocation
-    factored = cholesky_lower_in_place(factor);
+    factored = cholesky_lower_in_place(factor.data(), factor.rows(), factor.outerStride(), threads);
     if (factored) {
       // z_u = −(LLᵀ)⁻¹g = −L⁻ᵀ(L⁻¹g), solved in place.
       z_unconstrained = g_;
@@ -112,11 +112,13 @@ QpSolver::QpSolver(Index n) : QpSolver() {
   impl_->z_unconstrained.resize(n);
 }
 
-QpSolver::QpSolver(const Matrix& H, const Vector& g) : QpSolver() { setup(H, g); }
+QpSolver::QpSolver(const Matrix& H, const Vector& g) : QpSolver() { setup(H, g, 1); }
 
 QpSolver::~QpSolver() = default;
 
-void QpSolver::setup(const Matrix& H, const Vector& g) { impl_->setup(H, g); }
+void QpSolver::setup(const Matrix& H, const Vector& g, int threads) {
+  impl_->setup(H, g, std::max(1, threads));
+}
 
 QpResult QpSolver::solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
                          const QpSettings& settings) {

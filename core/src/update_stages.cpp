@@ -116,10 +116,12 @@ UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
   // a larger batch needs it).
   if (dense_form_expected(p, max_batch_size)) {
     quadratic.H.setZero(k, k);
+    const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
+    const Index batch_cost_rows = static_cast<Index>(max_batch_size) * p.task.horizon * cost_states;
+    weighted_cost_rows.resize(batch_cost_rows, k);
     if (p.settings.hessian_precision == "single") {
-      const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
       hessian_single.setZero(k, k);
-      weighted_cost_rows_single.resize(p.task.horizon * cost_states, k);
+      weighted_cost_rows_single.resize(batch_cost_rows, k);
     }
   }
   quadratic.g.setZero(k);
@@ -190,6 +192,11 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const Index k = p.policy->num_params();
   const Index cost_rows = static_cast<Index>(B) * N * nc;
   const Index all_rows = quadratic_rows(p, B, nc, anchor_pairs(p, ws.anchors));
+  // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
+  // low-rank form: one rollout's rows at a time (q.rows holds them all).
+  const Index weighted_needed = q.low_rank ? N * nc : cost_rows;
+  if (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k)
+    ws.weighted_cost_rows.resize(weighted_needed, k);
   q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   const bool single = !q.low_rank && p.settings.hessian_precision == "single";
   if (q.low_rank) {
@@ -229,22 +236,15 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
         ws.cost_row_weight[row] = sw;
       }
     // Scaled column by column (contiguous in the column-major matrix), not row by row.
-    ws.weighted_cost_rows.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
+    auto weighted = ws.weighted_cost_rows.middleRows(q.low_rank ? 0 : static_cast<Index>(b) * N * nc, N * nc);
+    weighted.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
     // The t = 0 term of (12) is constant in θ̂.
     q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
              ws.cost_residual.squaredNorm()) /
             B;
     if (q.low_rank)
-      q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * ws.weighted_cost_rows;
-    else if (single) {
-      ws.weighted_cost_rows_single = ws.weighted_cost_rows.cast<float>();
-      const Eigen::MatrixXf& Af = ws.weighted_cost_rows_single;
-      syrk_lower_add(Af.data(), Af.rows(), Af.cols(), Af.outerStride(), static_cast<float>(scale),
-                     ws.hessian_single.data(), ws.hessian_single.outerStride(), p.settings.threads);
-    } else {
-      syrk_lower_add(ws.weighted_cost_rows, scale, q.H, p.settings.threads);
-    }
-    q.g.noalias() += scale * (ws.weighted_cost_rows.transpose() * ws.cost_residual);
+      q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * weighted;
+    q.g.noalias() += scale * (weighted.transpose() * ws.cost_residual);
 
     // State rows (x_1 … x_N) and input rows (u_0 … u_{N−1}).
     if (ng > 0) {
@@ -258,7 +258,17 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
                         task.input_upper, q.blocks[block++]);
     }
   }
-  if (single) q.H.triangularView<Eigen::Lower>() = ws.hessian_single.cast<double>();
+  if (single) {
+    Eigen::MatrixXf& Af = ws.weighted_cost_rows_single;
+    if (Af.rows() < cost_rows || Af.cols() != k) Af.resize(cost_rows, k);
+    Af.topRows(cost_rows) = ws.weighted_cost_rows.topRows(cost_rows).cast<float>();
+    syrk_lower_add(Af.data(), cost_rows, k, Af.outerStride(), static_cast<float>(scale),
+                   ws.hessian_single.data(), ws.hessian_single.outerStride(), p.settings.threads);
+    q.H.triangularView<Eigen::Lower>() = ws.hessian_single.cast<double>();
+  } else if (!q.low_rank) {
+    syrk_lower_add(ws.weighted_cost_rows.data(), cost_rows, k, ws.weighted_cost_rows.outerStride(),
+                   scale, q.H.data(), q.H.outerStride(), p.settings.threads);
+  }
   if (!q.low_rank) q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
 }
 

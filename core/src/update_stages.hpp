@@ -58,7 +58,9 @@ struct UpdateWorkspace {
   std::vector<Vector> start;             ///< the start each rollout is predicted from
   std::vector<LinearizationTimings> timings;
   // Quadratic model building (one rollout at a time).
-  Matrix weighted_cost_rows;  ///< √w ⊙ M_θ cost rows of one rollout: (N·|cost|) × k
+  /// √w ⊙ M_θ cost rows of the batch, rollout after rollout: (B·N·|cost|) × k (one SYRK
+  /// over all of them: a depth of B·N·|cost| keeps the k × k update of H memory-cheap).
+  Matrix weighted_cost_rows;
   Eigen::MatrixXf weighted_cost_rows_single;  ///< the same in float32 (hessian_precision single)
   Eigen::MatrixXf hessian_single;              ///< lower triangle of H in float32 (same)
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|

@@ -119,9 +119,10 @@ LearnerSize learner_size(const quad::BenchmarkConfig& cfg, const TaskSpec& t) {
   const auto per_step = static_cast<std::int64_t>(t.cost_components().size() +
                                                   t.constrained_states().size() +
                                                   t.constrained_inputs().size());
+  // Per rollout of a batch: the lifted rows of every step, and its weighted cost rows.
   return {policy_parameters(cfg),
-          static_cast<std::int64_t>(t.horizon) *
-              (cfg.trial.batch_size * per_step + static_cast<std::int64_t>(t.cost_components().size()))};
+          static_cast<std::int64_t>(t.horizon) * cfg.trial.batch_size *
+              (per_step + static_cast<std::int64_t>(t.cost_components().size()))};
 }
 
 /// Refuses (naming policy.hidden_layers) a network whose parameter count does not fit an int,

@@ -156,7 +156,9 @@ class QpSolver {
   /// Factors H (H = LLᵀ) and computes the unconstrained minimiser −H⁻¹g; forgets the previous
   /// solve's warm start. H (symmetric positive definite) and g are borrowed until the next
   /// setup() or destruction. Problems with H or g are reported by solve(), not thrown.
-  void setup(const Matrix& H, const Vector& g);
+  /// The factorization runs on `threads` threads over fixed panels (the same factor, bitwise,
+  /// for any thread count).
+  void setup(const Matrix& H, const Vector& g, int threads = 1);
 
   /// Solves the QP with the box lb ≤ z ≤ ub and the rows of `blocks`, writing into `out`
   /// (every field is overwritten; its vectors keep their storage when the sizes match).
