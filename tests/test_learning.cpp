@@ -86,6 +86,14 @@ std::string metrics_without_timings(const fs::path& p) {
   return out;
 }
 
+/// The files of trial `t` that a run's results consist of are the same in runs `a` and `b`:
+/// final_policy.json and test_trajectories.csv bytewise, metrics.csv but for its timings.
+void expect_same_trial_files(const fs::path& a, const fs::path& b, const std::string& t) {
+  EXPECT_EQ(slurp(a / t / "final_policy.json"), slurp(b / t / "final_policy.json")) << t;
+  EXPECT_EQ(metrics_without_timings(a / t / "metrics.csv"), metrics_without_timings(b / t / "metrics.csv")) << t;
+  EXPECT_EQ(slurp(a / t / "test_trajectories.csv"), slurp(b / t / "test_trajectories.csv")) << t;
+}
+
 int run(const std::string& args) {
   const std::string cmd = std::string(HYGIPO_BINARY) + " " + args + " > /dev/null 2>&1";
   const int rc = std::system(cmd.c_str());
@@ -184,13 +192,7 @@ TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   ASSERT_FALSE(fs::exists(base / "cut" / "summary.json"));
   ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet --stop-after-updates 2"), 3);
   ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
-  for (const char* t : {"trial_0", "trial_1"}) {
-    EXPECT_EQ(slurp(base / "full" / t / "final_policy.json"), slurp(base / "cut" / t / "final_policy.json"));
-    EXPECT_EQ(metrics_without_timings(base / "full" / t / "metrics.csv"),
-              metrics_without_timings(base / "cut" / t / "metrics.csv"));
-    EXPECT_EQ(slurp(base / "full" / t / "test_trajectories.csv"),
-              slurp(base / "cut" / t / "test_trajectories.csv"));
-  }
+  for (const char* t : {"trial_0", "trial_1"}) expect_same_trial_files(base / "full", base / "cut", t);
   const std::string s = slurp(base / "cut" / "summary.json");
   EXPECT_NE(s.find("final_terminal_distance"), std::string::npos);
 }
@@ -234,10 +236,7 @@ TEST(QuadLearning, ThreadCountDoesNotChangeResults) {
       scratch.config(R"({"experiment": {"trials": 1, "updates": 2, "test_waypoints": 4}})") + " --no-plots --quiet --seed 1";
   ASSERT_EQ(run("train " + common + " --threads 1 --out " + (base / "t1").string()), 0);
   ASSERT_EQ(run("train " + common + " --threads 2 --out " + (base / "t2").string()), 0);
-  EXPECT_EQ(slurp(base / "t1/trial_0/final_policy.json"), slurp(base / "t2/trial_0/final_policy.json"));
-  EXPECT_EQ(metrics_without_timings(base / "t1/trial_0/metrics.csv"),
-            metrics_without_timings(base / "t2/trial_0/metrics.csv"));
-  EXPECT_EQ(slurp(base / "t1/trial_0/test_trajectories.csv"), slurp(base / "t2/trial_0/test_trajectories.csv"));
+  expect_same_trial_files(base / "t1", base / "t2", "trial_0");
 }
 
 // Trials run concurrently (the default for the built-in f_R with --threads 2) write the files of
@@ -250,13 +249,7 @@ TEST(QuadLearning, ConcurrentTrialsWriteTheSequentialRunsFiles) {
       " --threads 2 --no-plots --quiet --seed 11";
   ASSERT_EQ(run("train " + common + " --concurrent-trials 1 --out " + (base / "one").string()), 0);
   ASSERT_EQ(run("train " + common + " --concurrent-trials 2 --out " + (base / "two").string()), 0);
-  for (const char* t : {"trial_0", "trial_1", "trial_2"}) {
-    EXPECT_EQ(slurp(base / "one" / t / "final_policy.json"), slurp(base / "two" / t / "final_policy.json")) << t;
-    EXPECT_EQ(metrics_without_timings(base / "one" / t / "metrics.csv"),
-              metrics_without_timings(base / "two" / t / "metrics.csv")) << t;
-    EXPECT_EQ(slurp(base / "one" / t / "test_trajectories.csv"),
-              slurp(base / "two" / t / "test_trajectories.csv")) << t;
-  }
+  for (const char* t : {"trial_0", "trial_1", "trial_2"}) expect_same_trial_files(base / "one", base / "two", t);
 }
 
 // A trial that fails while another runs (here: a corrupt checkpoint met on --resume) ends the
@@ -282,11 +275,7 @@ TEST(QuadLearning, AConcurrentTrialsFailureStopsTheRunAtACheckpoint) {
   EXPECT_NE(trial0.find("\"completed_updates\""), std::string::npos);
   fs::remove(bad);
   ASSERT_EQ(run(resume), 0);
-  for (const char* t : {"trial_0", "trial_1"}) {
-    EXPECT_EQ(slurp(base / "full" / t / "final_policy.json"), slurp(base / "cut" / t / "final_policy.json")) << t;
-    EXPECT_EQ(metrics_without_timings(base / "full" / t / "metrics.csv"),
-              metrics_without_timings(base / "cut" / t / "metrics.csv")) << t;
-  }
+  for (const char* t : {"trial_0", "trial_1"}) expect_same_trial_files(base / "full", base / "cut", t);
 }
 
 // The hardware protocol's random effects (noise, start scatter) are drawn from seeds derived
@@ -302,11 +291,7 @@ TEST(QuadLearning, HardwareProtocolResumesBitwise) {
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
   ASSERT_EQ(run("train --resume " + (base / "cut").string() + " --no-plots --quiet"), 0);
-  EXPECT_EQ(slurp(base / "full/trial_0/final_policy.json"), slurp(base / "cut/trial_0/final_policy.json"));
-  EXPECT_EQ(metrics_without_timings(base / "full/trial_0/metrics.csv"),
-            metrics_without_timings(base / "cut/trial_0/metrics.csv"));
-  EXPECT_EQ(slurp(base / "full/trial_0/test_trajectories.csv"),
-            slurp(base / "cut/trial_0/test_trajectories.csv"));
+  expect_same_trial_files(base / "full", base / "cut", "trial_0");
 }
 
 }  // namespace
