@@ -263,6 +263,10 @@ TEST(QuadLearning, AConcurrentTrialsFailureStopsTheRunAtACheckpoint) {
       " --threads 2 --no-plots --quiet --seed 4";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 1"), 3);
+  // --stop-after-updates stops one trial at a time: asking for two at once is bad input.
+  EXPECT_EQ(run("train " + common + " --out " + (base / "refused").string() +
+                " --stop-after-updates 1 --concurrent-trials 2"), 2);
+  EXPECT_FALSE(fs::exists(base / "refused"));
   const fs::path bad = base / "cut" / "trial_1" / "checkpoint.json";
   fs::create_directories(bad.parent_path());
   std::ofstream(bad) << "{not json";

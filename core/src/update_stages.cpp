@@ -192,12 +192,12 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const Index k = p.policy->num_params();
   const Index cost_rows = static_cast<Index>(B) * N * nc;
   const Index all_rows = quadratic_rows(p, B, nc, anchor_pairs(p, ws.anchors));
+  q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
   // low-rank form: one rollout's rows at a time (q.rows holds them all).
   const Index weighted_needed = q.low_rank ? N * nc : cost_rows;
   if (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k)
     ws.weighted_cost_rows.resize(weighted_needed, k);
-  q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   const bool single = !q.low_rank && p.settings.hessian_precision == "single";
   if (q.low_rank) {
     q.cost_rows = cost_rows;

@@ -191,7 +191,7 @@ std::string where_the_run_stands(const fs::path& dir, const std::map<int, TrialP
 }  // namespace
 
 int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::Benchmark& bench,
-             const TrainOptions& o, std::chrono::steady_clock::time_point t_start);
+             const TrainOptions& o, int concurrent, std::chrono::steady_clock::time_point t_start);
 
 int run_train(const TrainOptions& o) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -207,6 +207,7 @@ int run_train(const TrainOptions& o) {
 
   fs::path dir;
   quad::BenchmarkConfig cfg;
+  int concurrent = 1;  // trials at once (--concurrent-trials resolved before anything is written)
   json run;
   std::optional<RunDirectory> claim;
   if (resume) {
@@ -220,7 +221,7 @@ int run_train(const TrainOptions& o) {
     // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
-    (void)checked_benchmark(cfg);
+    concurrent = concurrent_trials(o, cfg, checked_benchmark(cfg));
     claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
     dir = o.out_dir;
@@ -243,7 +244,7 @@ int run_train(const TrainOptions& o) {
     // Every check of the config runs before anything is written (no directory is left
     // behind by a refused run): validate, the network's size and memory, the benchmark.
     cfg.validate();
-    (void)checked_benchmark(cfg);
+    concurrent = concurrent_trials(o, cfg, checked_benchmark(cfg));
     claim.emplace(RunDirectory::claim_new(dir.string()));
     run = {{"format", "hygipo-run"},
            {"version", 1},
@@ -265,7 +266,7 @@ int run_train(const TrainOptions& o) {
 
   const quad::Benchmark bench = quad::make_benchmark(cfg);
   try {
-    return train_in(dir, cfg, bench, o, t_start);
+    return train_in(dir, cfg, bench, o, concurrent, t_start);
   } catch (const OutputError& e) {
     throw OutputError(std::string(e.what()) + "; what was computed before is saved, continue with: "
                       "hygipo train --resume " + shell_quote(dir.string()));
@@ -276,7 +277,7 @@ int run_train(const TrainOptions& o) {
 }
 
 int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::Benchmark& bench,
-             const TrainOptions& o, std::chrono::steady_clock::time_point t_start) {
+             const TrainOptions& o, int concurrent, std::chrono::steady_clock::time_point t_start) {
   int updates_this_process = 0;
   TrialLoop loop;
   loop.nominal = bench.nominal;
@@ -299,19 +300,17 @@ int train_in(const fs::path& dir, const quad::BenchmarkConfig& cfg, const quad::
     if (!st.stop_message().empty())
       std::cerr << "hygipo: trial " << st.trial << ": " << st.stop_message() << "\n";
     write_trial_outputs(st, bench, tdir);
-    // A finished trial leaves the message once another one is still in flight.
-    if (in_flight.size() > 1) {
-      in_flight.erase(st.trial);
+    // A finished trial leaves the message while others are in flight (the last one's stays
+    // until the next trial starts).
+    in_flight.erase(st.trial);
+    if (!in_flight.empty())
       set_interrupt_message(where_the_run_stands(dir, in_flight, cfg.trials, cfg.trial.updates));
-    } else {
-      in_flight.erase(st.trial);
-    }
   };
   loop.before_trial = [&](int trial) {
     if (trial > 0 && o.stop_after_updates >= 0 && updates_this_process >= o.stop_after_updates)
       throw StopRequested{};
   };
-  loop.concurrent_trials = concurrent_trials(o, cfg, bench);
+  loop.concurrent_trials = concurrent;
   loop.on_progress = [&](int trial, int completed, bool saved) {
     in_flight[trial] = {completed, saved};
     set_interrupt_message(where_the_run_stands(dir, in_flight, cfg.trials, cfg.trial.updates));

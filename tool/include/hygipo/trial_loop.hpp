@@ -36,8 +36,8 @@ struct TrialLoop : TrialProblem {
   /// Trials run at once, each on max(1, trial.threads / concurrent_trials) threads; once no
   /// trial is left to start, a running trial's next updates take the threads of the workers
   /// that stopped. A trial's results do not depend on its thread count, so this changes
-  /// timings only. Values above 1
-  /// need a real system that flies rollouts concurrently (RealSystem::concurrent_rollouts).
+  /// timings only. Values above 1 need a real system that flies rollouts concurrently
+  /// (RealSystem::concurrent_rollouts).
   int concurrent_trials = 1;
 
   // The callbacks run one at a time (under one lock) when trials run concurrently.
