@@ -42,9 +42,11 @@ class ExternalTest : public ::testing::Test {
 
   /// hygipo train, small protocol (1 trial, 2 updates, 4 test waypoints = requests 1–4, 9–12,
   /// 17–20; batch rollouts = 5–8, 13–16), optionally through a (faulty) external process.
-  TrainResult train(const std::string& out, const std::string& command_json, const std::string& extra = "") {
+  TrainResult train(const std::string& out, const std::string& command_json, const std::string& extra = "",
+                    int trials = 1) {
     std::string cmd = bin + " train --config " + config + " --out " + (dir / out).string() +
-                      " --trials 1 --updates 2 --set experiment.test_waypoints=4 --quiet --no-plots"
+                      " --trials " + std::to_string(trials) +
+                      " --updates 2 --set experiment.test_waypoints=4 --quiet --no-plots"
                       " --threads 2 " + extra;
     if (!command_json.empty())
       cmd += " --set real.system='\"external\"' --set 'real.command=" + command_json + "'";
@@ -258,6 +260,19 @@ TEST_F(ExternalTest, ServedSystemThatClampsElsewhereRefusesToFly) {
   const TrainResult ok = train("l2", command);
   EXPECT_EQ(ok.rc, 0) << ok.err;
   EXPECT_EQ(ok.err.find("not used"), std::string::npos) << ok.err;
+}
+
+// One process flies one rollout at a time, so two trials cannot share it: asking for them is
+// bad input that names the flag and writes nothing; with two processes the same request runs.
+TEST_F(ExternalTest, ConcurrentTrialsNeedARealSystemThatFliesConcurrently) {
+  const TrainResult refused = train("refused", serve_json(), "--concurrent-trials 2", 2);
+  EXPECT_EQ(refused.rc, 2) << refused.err;
+  EXPECT_NE(refused.err.find("--concurrent-trials 2"), std::string::npos) << refused.err;
+  EXPECT_NE(refused.err.find("one rollout at a time"), std::string::npos) << refused.err;
+  EXPECT_FALSE(fs::exists(dir / "refused"));
+  const TrainResult two = train("two", serve_json(), "--concurrent-trials 2 --set real.processes=2", 2);
+  EXPECT_EQ(two.rc, 0) << two.err;
+  EXPECT_TRUE(fs::exists(dir / "two" / "trial_1" / "metrics.csv"));
 }
 
 TEST_F(ExternalTest, MissingCommandIsAConfigError) {
