@@ -62,6 +62,71 @@ TEST(QuadDynamics, JacobiansMatchCentralDifferences) {
   }
 }
 
+/// Controller parameters with a thrust limit that random commands reach, under either
+/// saturation rule.
+QuadParams low_thrust_margin(bool vertical_first) {
+  QuadParams p;
+  p.controller.max_thrust_factor = 1.45;
+  p.controller.vertical_first = vertical_first;
+  return p;
+}
+
+// The vertical-first branch (|F_des| > F_max) and its F_z ≥ F_max corner have exact AD
+// derivatives too; the branch must be exercised, not just present.
+TEST(QuadDynamics, VerticalFirstSaturationJacobiansMatchCentralDifferences) {
+  const QuadParams params = low_thrust_margin(true);
+  const QuadModel model(QuadDynamics{params});
+  Rng rng(5, 0);
+  int saturated = 0;
+  for (int trial = 0; trial < 30; ++trial) {
+    const State x = random_state(rng, 1.0, 3.0);
+    Vector u(3);
+    for (int i = 0; i < 3; ++i) u[i] = rng.uniform(-1.9, 1.9);
+    const AttitudeSetpoint<double> vertical_first = mellinger_setpoint<double>(params.controller, 9.81, x, u);
+    const AttitudeSetpoint<double> spec =
+        mellinger_setpoint<double>(low_thrust_margin(false).controller, 9.81, x, u);
+    saturated += (vertical_first.attitude - spec.attitude).norm() > 1e-9;
+    expect_jacobians_match(model, x, u, trial);
+  }
+  EXPECT_GE(saturated, 10);
+}
+
+// At a horizontal demand beyond the thrust limit the spec's rule keeps the desired direction
+// (a tilt at which F_max no longer carries m_c g); vertical-first keeps F_z = m_c g, so the
+// desired tilt is acos(m_c g / F_max) and |F_des| = F_max along the same horizontal direction.
+// A vertical demand beyond F_max gives a level setpoint.
+TEST(QuadDynamics, VerticalFirstKeepsTheVerticalForceAndLimitsTheTilt) {
+  const State x = hover_state({0, 0, 0.5});
+  Vector u(3);
+  u << 2.0, 0.0, 0.0;  // F_h = 0.4 N against m_c g = 0.265 N, F_max = 0.384 N
+  const QuadParams spec = low_thrust_margin(false), vertical = low_thrust_margin(true);
+  const double mg = spec.controller.mass * 9.81, f_max = 1.45 * mg;
+  const Eigen::Vector3d z_spec = mellinger_setpoint<double>(spec.controller, 9.81, x, u).attitude.col(2);
+  const Eigen::Vector3d z_vert = mellinger_setpoint<double>(vertical.controller, 9.81, x, u).attitude.col(2);
+  EXPECT_NEAR(z_spec.z(), mg / std::hypot(0.4, mg), 1e-12);
+  EXPECT_LT(f_max * z_spec.z(), mg);  // clamped along F_des: loses altitude at that tilt
+  EXPECT_NEAR(f_max * z_vert.z(), mg, 1e-12);
+  EXPECT_GT(z_vert.x(), 0.0);
+  EXPECT_NEAR(z_vert.y(), 0.0, 1e-15);
+  // Flown at its own setpoint the thrust is F_max and its vertical part carries m_c g.
+  State tilted = x;
+  Eigen::Matrix3d R = mellinger_setpoint<double>(vertical.controller, 9.81, x, u).attitude;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) tilted[3 + 3 * i + j] = R(i, j);
+  const AttitudeSetpoint<double> at_tilt = mellinger_setpoint<double>(vertical.controller, 9.81, tilted, u);
+  EXPECT_NEAR(at_tilt.thrust, f_max, 1e-12);
+  EXPECT_NEAR(at_tilt.thrust * R(2, 2), mg, 1e-12);
+  // Vertical demand above F_max: level, full thrust.
+  u << 0.5, 0.0, 2.0;  // F_z = m_c g + 1 N
+  const AttitudeSetpoint<double> up = mellinger_setpoint<double>(vertical.controller, 9.81, x, u);
+  EXPECT_NEAR((up.attitude.col(2) - Eigen::Vector3d::UnitZ()).norm(), 0.0, 1e-15);
+  EXPECT_NEAR(up.thrust, f_max, 1e-15);
+  // Below the limit both rules give the same setpoint.
+  u << 0.3, -0.2, 0.1;
+  EXPECT_EQ(mellinger_setpoint<double>(vertical.controller, 9.81, x, u).attitude,
+            mellinger_setpoint<double>(spec.controller, 9.81, x, u).attitude);
+}
+
 TEST(QuadDynamics, AutodiffValueEqualsDoubleValue) {
   const QuadModel model(QuadDynamics{QuadParams{}});
   Rng rng(3, 0);

@@ -63,11 +63,22 @@ def mellinger(p: Mapping[str, Any], x, u):
         F_des.append(p["kv"][i] * (cmd - v[i]))
     F_des[2] = F_des[2] + mg
     F_des[2] = _clip_below(cs, F_des[2], p["min_vertical_force_factor"] * mg)
+    f_max = p["max_thrust_factor"] * mg
+    if p.get("vertical_first", False):
+        # |F_des| > F_max: keep F_z (at most F_max), shorten F_h to √(F_max² − F_z²).
+        saturated = _dot3(F_des, F_des) > f_max * f_max
+        vertical_only = F_des[2] >= f_max
+        h_max = cs.sqrt(cs.fmax(f_max * f_max - F_des[2] * F_des[2], 0.0))
+        h = cs.sqrt(F_des[0] * F_des[0] + F_des[1] * F_des[1])
+        scale = cs.if_else(vertical_only, 0.0, h_max / cs.fmax(h, 1e-300))
+        F_des = [cs.if_else(saturated, F_des[0] * scale, F_des[0]),
+                 cs.if_else(saturated, F_des[1] * scale, F_des[1]),
+                 cs.if_else(saturated, cs.fmin(F_des[2], f_max), F_des[2])]
     # F_T = clamp(F_des · R e3, 0, F_max).
     z_body = [R[0][2], R[1][2], R[2][2]]
     thrust = _dot3(F_des, z_body)
     thrust = _clip_below(cs, thrust, 0.0)
-    thrust = _clip_above(cs, thrust, p["max_thrust_factor"] * mg)
+    thrust = _clip_above(cs, thrust, f_max)
     # Desired attitude, yaw 0: z_d = F_des/|F_des|, y_d = (z_d × e_x)/|·|, x_d = y_d × z_d.
     nz = cs.sqrt(_dot3(F_des, F_des))
     z_d = [F_des[i] / nz for i in range(3)]

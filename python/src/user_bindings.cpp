@@ -264,6 +264,7 @@ py::dict quadcopter_problem(const std::string& config_path) {
   params["max_thrust_factor"] = q.controller.max_thrust_factor;
   params["min_vertical_force_factor"] = q.controller.min_vertical_force_factor;
   params["command_limit"] = q.controller.command_limit;  // m/s
+  params["vertical_first"] = q.controller.vertical_first;  // thrust-vector saturation rule
   params["real_mass_scale"] = c.real_mass_scale;
   params["real_inertia_scale"] = c.real_inertia_scale;
   py::dict task;

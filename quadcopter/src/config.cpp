@@ -114,6 +114,8 @@ const SettingTable<C>& benchmark_fields() {
        +[](C& c) -> double& { return c.nominal.controller.max_thrust_factor; }, Range{0.0, 1e3, true, false}},
       {"controller.min_vertical_force_factor", "", "F_des,z ≥ factor · m_c g",
        +[](C& c) -> double& { return c.nominal.controller.min_vertical_force_factor; }, Range{0.0, 1e3, true, false}},
+      {"controller.vertical_first", "", "thrust-vector saturation when F_des exceeds F_max: keep its vertical component and shorten the horizontal one, limiting the tilt (false: F_T clamped along F_des, spec §2)",
+       +[](C& c) -> bool& { return c.nominal.controller.vertical_first; }},
       {"controller.command_limit", "m/s", "|v_cmd,i| clamp", +[](C& c) -> double& { return c.nominal.controller.command_limit; },
        kPositive},
       {"task.horizon", "", "N command steps per rollout", +[](C& c) -> int& { return c.task.horizon; }, Range{1, 1000000}},

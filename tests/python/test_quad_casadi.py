@@ -94,6 +94,39 @@ def test_casadi_real_model_equals_the_native_real_model(problem, tmp_path):
     assert diff < TOL
 
 
+def test_vertical_first_saturation_matches_the_native_model(tmp_path):
+    # controller.vertical_first with a thrust limit that random commands reach: the CasADi
+    # expression of the saturation (and its F_z ≥ F_max corner) against the native AD one.
+    config = tmp_path / "vertical_first.json"
+    config.write_text('{"controller": {"vertical_first": true, "max_thrust_factor": 1.45}}')
+    problem = hygipo.quadcopter_problem(str(config))
+    p = problem["params"]
+    assert p["vertical_first"] is True
+    f = qc.quadcopter_function(p)
+    xs, us = casadi.SX.sym("x", 18), casadi.SX.sym("u", 3)
+    y = f(xs, us)
+    lin = casadi.Function("lin", [xs, us], [y, casadi.jacobian(y, xs), casadi.jacobian(y, us)])
+    rng = np.random.default_rng(14)
+    mg = p["controller_mass"] * p["gravity"]
+    f_max = p["max_thrust_factor"] * mg
+    saturated = vertical_only = 0
+    diff = 0.0
+    for k in range(200):
+        x, u = random_state(rng, [0.2, 1.0][k % 2]), rng.uniform(-2.5, 2.5, 3)
+        F = np.asarray(p["kv"]) * (np.clip(u, -2, 2) - x[12:15])
+        F[2] = max(F[2] + mg, p["min_vertical_force_factor"] * mg)
+        saturated += bool(F @ F > f_max ** 2)
+        vertical_only += bool(F[2] >= f_max)
+        ours = [np.array(casadi.densify(v)).reshape(s) for v, s in
+                zip(lin(x, u), [(18,), (18, 18), (18, 3)])]
+        diff = max(diff, *(np.abs(a - b).max() for a, b in
+                           zip(problem["nominal"].linearize(x, u), ours)))
+    print(f"\nvertical-first: max |native − CasADi| of (x_next, A, B): {diff:.3e}; "
+          f"saturated {saturated}, vertical only {vertical_only} of 200")
+    assert saturated >= 20 and vertical_only >= 5
+    assert diff < TOL
+
+
 def test_held_commands_over_substeps_match_the_native_held_input_model(tmp_path):
     # command_substeps = 4: f_A is 4 RK4 steps with the command held (native: HeldInputModel
     # composing the 200 Hz Jacobians; CasADi: the composed expression differentiated).

@@ -39,6 +39,12 @@ struct ControllerParams {
   double max_thrust_factor = 2.25;                          ///< F_max = factor · m_c g
   double min_vertical_force_factor = 0.1;                   ///< F_des,z ≥ factor · m_c g
   double command_limit = 2.0;                               ///< |v_cmd,i| ≤ limit, m/s
+  /// Thrust-vector saturation when |F_des| > F_max. false (spec §2): F_des keeps its direction
+  /// (the desired tilt) and F_T is clamped at F_max, so a large horizontal demand tilts the
+  /// body until the clamped thrust no longer carries the weight. true: the vertical component
+  /// is kept (up to F_max) and the horizontal one shortened to √(F_max² − F_z²), so the tilt
+  /// is limited to what the thrust limit allows while holding F_z.
+  bool vertical_first = false;
 };
 
 struct QuadParams {
@@ -102,11 +108,23 @@ AttitudeSetpoint<T> mellinger_setpoint(const ControllerParams& c, double gravity
   F_des[2] += T(mg);
   if (value_of(F_des[2]) < c.min_vertical_force_factor * mg)
     F_des[2] = T(c.min_vertical_force_factor * mg);
+  const double f_max = c.max_thrust_factor * mg;
+  if (c.vertical_first && value_of(F_des.squaredNorm()) > f_max * f_max) {
+    if (value_of(F_des[2]) >= f_max) {
+      F_des = Vec3<T>(T(0.0), T(0.0), T(f_max));
+    } else {
+      // |F_h| ≤ √(F_max² − F_z²): F_des ends on the sphere |F| = F_max (F_h ≠ 0 here).
+      const T horizontal_max = sqrt(T(f_max * f_max) - F_des[2] * F_des[2]);
+      const T horizontal = sqrt(F_des[0] * F_des[0] + F_des[1] * F_des[1]);
+      const T scale = horizontal_max / horizontal;
+      F_des[0] *= scale;
+      F_des[1] *= scale;
+    }
+  }
 
   const Vec3<T> z_body = R.col(2);
   AttitudeSetpoint<T> out;
   out.thrust = F_des.dot(z_body);
-  const double f_max = c.max_thrust_factor * mg;
   if (value_of(out.thrust) < 0) out.thrust = T(0.0);
   if (value_of(out.thrust) > f_max) out.thrust = T(f_max);
 
