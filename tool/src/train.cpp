@@ -207,6 +207,7 @@ int run_train(const TrainOptions& o) {
 
   fs::path dir;
   quad::BenchmarkConfig cfg;
+  std::optional<quad::Benchmark> bench;  // built (and checked) once, before anything is written
   int concurrent = 1;  // trials at once (--concurrent-trials resolved before anything is written)
   json run;
   std::optional<RunDirectory> claim;
@@ -221,7 +222,8 @@ int run_train(const TrainOptions& o) {
     // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
-    concurrent = concurrent_trials(o, cfg, checked_benchmark(cfg));
+    bench.emplace(checked_benchmark(cfg));
+    concurrent = concurrent_trials(o, cfg, *bench);
     claim.emplace(RunDirectory::claim_existing(dir.string()));
   } else {
     dir = o.out_dir;
@@ -244,7 +246,8 @@ int run_train(const TrainOptions& o) {
     // Every check of the config runs before anything is written (no directory is left
     // behind by a refused run): validate, the network's size and memory, the benchmark.
     cfg.validate();
-    concurrent = concurrent_trials(o, cfg, checked_benchmark(cfg));
+    bench.emplace(checked_benchmark(cfg));
+    concurrent = concurrent_trials(o, cfg, *bench);
     claim.emplace(RunDirectory::claim_new(dir.string()));
     run = {{"format", "hygipo-run"},
            {"version", 1},
@@ -264,9 +267,8 @@ int run_train(const TrainOptions& o) {
   cfg.learner.threads = cfg.trial.threads;
   use_single_threaded_blas();  // parallel over fixed panels instead: thread-count independent
 
-  const quad::Benchmark bench = quad::make_benchmark(cfg);
   try {
-    return train_in(dir, cfg, bench, o, concurrent, t_start);
+    return train_in(dir, cfg, *bench, o, concurrent, t_start);
   } catch (const OutputError& e) {
     throw OutputError(std::string(e.what()) + "; what was computed before is saved, continue with: "
                       "hygipo train --resume " + shell_quote(dir.string()));
