@@ -185,6 +185,9 @@ if(HYGIPO_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_executable(hygipo_bench bench/bench_update.cpp)
   target_link_libraries(hygipo_bench PRIVATE hygipo_quadcopter benchmark::benchmark)
+  # Exported update QPs solved again as the learner solves them (docs/benchmarks.md).
+  add_executable(hygipo_qp_replay bench/qp_replay.cpp)
+  target_link_libraries(hygipo_qp_replay PRIVATE hygipo_core nlohmann_json::nlohmann_json)
 endif()
 
 # ---------------------------------------------------------------------------------------------

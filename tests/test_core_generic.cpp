@@ -710,6 +710,28 @@ TEST(Blas, BlockedCholeskyIsExactAndTheSameForEveryThreadCount) {
   }
 }
 
+TEST(Blas, CholeskyInverseIsTheSymmetricInverse) {
+  use_single_threaded_blas();
+  for (const int n : {1, 9, 300}) {
+    Rng rng(static_cast<std::uint64_t>(n), 2);
+    Matrix V(n + 4, n);
+    for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1.0, 1.0);
+    const Matrix A = V.transpose() * V + 0.1 * Matrix::Identity(n, n);
+    Matrix work = Matrix::Constant(n + 2, n, 42.0);  // lda > n: a block of a buffer
+    work.topRows(n) = A;
+    ASSERT_TRUE(cholesky_lower_in_place(work.data(), n, work.outerStride(), 1));
+    ASSERT_TRUE(cholesky_inverse_in_place(work.data(), n, work.outerStride()));
+    const Matrix inverse = work.topRows(n);
+    EXPECT_EQ((inverse - inverse.transpose()).lpNorm<Eigen::Infinity>(), 0.0);  // both triangles
+    const double condition = A.norm() * inverse.norm();
+    EXPECT_LT((A * inverse - Matrix::Identity(n, n)).lpNorm<Eigen::Infinity>(), 1e-13 * condition);
+    for (Index j = 0; j < n; ++j) ASSERT_EQ(work(n, j), 42.0);
+  }
+  Matrix singular = Matrix::Identity(3, 3);
+  singular(1, 1) = 0.0;  // a factor with a zero pivot
+  EXPECT_FALSE(cholesky_inverse_in_place(singular.data(), 3, 3));
+}
+
 TEST(Blas, SyrkLowerAddIsTheSameForEveryThreadCount) {
   use_single_threaded_blas();
   for (const int k : {5, kSyrkPanel, 2 * kSyrkPanel + 37}) {

@@ -3,7 +3,9 @@
 // its phases, and agreement with ProxQP (an independent solver) run on the full problem.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
+#include <limits>
 
 #include <proxsuite/proxqp/dense/dense.hpp>
 
@@ -141,6 +143,38 @@ INSTANTIATE_TEST_SUITE_P(RandomProblems, QpKkt,
                                   (std::get<1>(info.param) == Phase::Default ? "_default"
                                                                              : "_exact_only");
                          });
+
+TEST(Qp, RangeSpaceStepsThroughTheInverseGiveTheSameSolution) {
+  // Full-rank H and a box that cuts off the largest ~15 % of the unconstrained minimiser's
+  // entries: few bounds active, so the box pass takes range-space steps, whose Gram matrix
+  // N H⁻¹ Nᵀ comes either from products with L⁻¹ or gathered from H⁻¹ (formed at once with
+  // inverse_after = 0). Both must give the exact solution. (Even seeds end with a few bounds
+  // active, odd ones with ~20 rows.)
+  for (int seed = 0; seed < 6; ++seed) {
+    RandomQp p = make_problem(static_cast<std::uint64_t>(100 + seed), 120, 120, 60,
+                              seed % 2 == 0 ? 50.0 : 5.0);
+    const Vector z_u = -p.H.llt().solve(p.g);
+    std::vector<double> magnitude(z_u.data(), z_u.data() + z_u.size());
+    std::sort(magnitude.begin(), magnitude.end(), [](double a, double b) { return std::abs(a) < std::abs(b); });
+    const double radius = std::abs(magnitude[static_cast<size_t>(0.85 * 120)]);
+    p.lb.setConstant(-radius);
+    p.ub.setConstant(radius);
+    QpSettings with, without;
+    with.inverse_after = 0;
+    without.inverse_after = std::numeric_limits<double>::infinity();
+    const QpResult a = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, with);
+    const QpResult b = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, without);
+    EXPECT_TRUE(a.used_box_pass);
+    EXPECT_TRUE(a.used_inverse) << "seed " << seed;
+    EXPECT_FALSE(b.used_inverse);
+    expect_kkt(p, a, 1e-7);
+    expect_kkt(p, b, 1e-7);
+    EXPECT_NEAR(a.objective, reference_objective(p), 1e-6 * (1 + std::abs(a.objective)));
+    EXPECT_NEAR(a.objective, b.objective, 1e-10 * (1 + std::abs(b.objective)));
+    EXPECT_LT((a.z - b.z).lpNorm<Eigen::Infinity>(), 1e-8 * (1 + b.z.lpNorm<Eigen::Infinity>()));
+    EXPECT_GT(a.active_bounds + a.active_rows, 0);
+  }
+}
 
 TEST(Qp, OneFactorServesSeveralRadii) {
   // The learner re-solves with a smaller box after a failed check; each solve must be exact.

@@ -17,6 +17,7 @@ void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* inf
 void dtrsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m,
             const int* n, const double* alpha, const double* a, const int* lda, double* b,
             const int* ldb);
+void dpotri_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void openblas_set_num_threads(int num_threads);
 }
 
@@ -65,6 +66,17 @@ bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
       }
     }
   }
+  return true;
+}
+
+bool cholesky_inverse_in_place(double* data, Index n, Index lda) {
+  if (n == 0) return true;
+  const int nn = static_cast<int>(n), ld = static_cast<int>(lda);
+  int info = 0;
+  dpotri_("L", &nn, data, &ld, &info);
+  if (info != 0) return false;
+  for (Index j = 1; j < n; ++j)
+    for (Index i = 0; i < j; ++i) data[j * lda + i] = data[i * lda + j];
   return true;
 }
 

@@ -72,6 +72,8 @@ struct QpSolver::Impl {
   WarmStart warm;
   // Workspace of solve(), kept between calls.
   SubsetCholesky chol;
+  UnitSolves units;        // L⁻¹e_i and H⁻¹ of this setup's factor, for every solve after it
+  InverseHessian inverse;
   BlockPhaseWorkspace block_workspace;
   BlockState last;
   DualActiveSetWorkspace exact_workspace;
@@ -99,6 +101,8 @@ struct QpSolver::Impl {
       z_unconstrained = -z_unconstrained;
     }
     factored = factored && z_unconstrained.allFinite();
+    units.begin(factor);
+    inverse.begin(factor);
   }
   const Matrix& L() const { return factor; }
   void solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
@@ -143,7 +147,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   res.block_phase_exit = QpFailure::None;
   res.objective = 0;
   res.iterations = res.active_rows = res.active_bounds = res.row_checks = 0;
-  res.used_box_pass = false;
+  res.used_box_pass = res.used_inverse = false;
   res.max_row_violation = res.max_box_violation = 0;
   res.row_duals.resize(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b) res.row_duals[b].setZero(blocks[b].lo.size());
@@ -165,7 +169,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
       static_cast<double>(outside) > settings.box_pass_fraction * static_cast<double>(n)) {
     res.used_box_pass = true;
     // From the previous solve's active sets if there is one, else (or if that fails) cold.
-    const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained};
+    const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained, &units, &inverse};
     QpFailure exit = QpFailure::BlockRoundLimit;
     if (warm.valid)
       exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, block_workspace, last, res);

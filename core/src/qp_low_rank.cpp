@@ -534,7 +534,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
   out.block_phase_exit = QpFailure::None;
   out.iterations = 0;
   out.active_rows = out.active_bounds = out.row_checks = 0;
-  out.used_box_pass = false;
+  out.used_box_pass = out.used_inverse = false;
   out.max_row_violation = out.max_box_violation = 0;
   out.objective = 0;
   out.z.setZero(s.n);

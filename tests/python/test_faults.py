@@ -67,7 +67,7 @@ def test_network_too_large_for_memory_names_its_size(hygipo_binary, small_config
     env = dict(os.environ, HYGIPO_MEMORY_LIMIT_BYTES="1e8")  # 100 MB
     proc = train(hygipo_binary, small_config, out, "--set", "policy.hidden_layers=[256,256]",
                  env=env)
-    # 22·256 + 257·256 + 257·3 = 72 195 parameters: 5 matrices of 72 195² doubles ≈ 208 GB alone
+    # 22·256 + 257·256 + 257·3 = 72 195 parameters: 6 matrices of 72 195² doubles ≈ 250 GB alone
     expect_refused(proc, "policy.hidden_layers [256,256]", "72195 parameters", "GB",
                    "smaller hidden layers")
     assert not out.exists()

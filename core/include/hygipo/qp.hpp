@@ -42,6 +42,10 @@ struct QpSettings {
   /// Newton iterations per working-row round of the low-rank form (hygipo/qp_low_rank.hpp);
   /// it converges in ~5–30 on update QPs.
   int low_rank_max_newton = 200;
+  /// The box pass's range-space solves form H⁻¹ (2n³/3 flops) once the Gram products it saves
+  /// have cost this many times as much since setup (rent or buy); 0 forms it at the first
+  /// range-space solve, +∞ never.
+  double inverse_after = 1.0;
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;
   /// Rounds of the block phase (PDAS on the bounds, rows added and dropped in groups) before
@@ -118,6 +122,7 @@ struct QpResult {
   int active_bounds = 0;      ///< variables at a bound in the final active set
   int row_checks = 0;         ///< full passes over all rows
   bool used_box_pass = false;
+  bool used_inverse = false;  ///< a range-space step gathered its Gram matrix from H⁻¹
   double max_row_violation = 0;
   double max_box_violation = 0;
   /// Duals at the solution: row duals per block (0 when inactive) and box duals, in the

@@ -86,15 +86,32 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
   }
   RowCandidates& cand = ws.candidates;
   cand.begin(blocks, n);
-  ws.units.begin(*in.L);
-  PdasContext ctx{*in.L, z_unconstrained, chol, ws.units, ws.box_pass};
+  PdasContext ctx{*in.L, z_unconstrained, chol, *in.units, *in.inverse, ws.box_pass};
   const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
   for (int round = 0; round < settings.max_block_rounds; ++round) {
+    // The multipliers before this round's solve (0 for a row that has just joined).
+    if (ws.y_before.size() < m_rows) ws.y_before.resize(ws.y_rows.size());
+    ws.y_before.head(m_rows) = y();
     const QpFailure failure = pdas(H, g, lb, ub, E(), e(), z, y(), active, settings, ctx, res.iterations);
+    res.used_inverse = res.used_inverse || ctx.used_inverse;
     if (failure != QpFailure::None) return failure;
+    // Of the rows whose multiplier turned negative, the one that crosses 0 first on the segment
+    // from the multipliers before the solve to after it leaves (the ratio test of a dual
+    // active-set step, Goldfarb & Idnani): dropping the most negative one instead drops rows
+    // of the solution that a joining row pushed past 0 and makes W oscillate. Ties (rows whose
+    // multiplier was 0 before) go to the most negative.
     Index worst = -1;
-    for (Index j = 0; j < m_rows; ++j)
-      if (ws.y_rows[j] < -dual_tol && (worst < 0 || ws.y_rows[j] < ws.y_rows[worst])) worst = j;
+    double first_crossing = 2;
+    for (Index j = 0; j < m_rows; ++j) {
+      const double after = ws.y_rows[j];
+      if (!(after < -dual_tol)) continue;
+      const double before = ws.y_before[j];
+      const double crossing = before > 0 ? before / (before - after) : 0.0;
+      if (crossing < first_crossing || (crossing == first_crossing && after < ws.y_rows[worst])) {
+        first_crossing = crossing;
+        worst = j;
+      }
+    }
     if (worst >= 0) {
       in_w[W[worst].block][W[worst].index] = 0;
       W.erase(W.begin() + worst);

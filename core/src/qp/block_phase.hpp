@@ -43,7 +43,6 @@ void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vect
 
 /// Storage of the block phase, kept between calls.
 struct BlockPhaseWorkspace {
-  UnitSolves units;
   RowCandidates candidates;
   BoxPassWorkspace box_pass;
   ObjectiveWorkspace objective;
@@ -55,6 +54,7 @@ struct BlockPhaseWorkspace {
   /// (capacity grows, never shrinks, so row changes do not allocate in steady state).
   Matrix E_rows;
   Vector e_rows, y_rows;
+  Vector y_before;  ///< y_rows before a round's PDAS solve (the ratio test's start)
 };
 
 /// The problem data shared by all solves after one setup (all borrowed).
@@ -63,12 +63,15 @@ struct BlockPhaseInput {
   const Vector* g;
   const Matrix* L;                ///< H = LLᵀ (lower triangle)
   const Vector* z_unconstrained;  ///< −H⁻¹g
+  UnitSolves* units;              ///< L⁻¹e_i of L, kept for every solve of one setup
+  InverseHessian* inverse;        ///< H⁻¹, likewise
 };
 
 /// Block phase for problems with much of the box active: PDAS decides the bounds (many at
 /// once) while the rows are handled by an outer primal-dual active-set loop — the rows of W
-/// are equalities of the PDAS problem; a row whose multiplier has the wrong sign leaves W,
-/// the most violated row joins it. Starts from `warm` when given, else from the unconstrained
+/// are equalities of the PDAS problem; of the rows whose multipliers have the wrong sign, the
+/// one whose multiplier crossed 0 first during the round leaves W; else the most violated row
+/// joins it. Starts from `warm` when given, else from the unconstrained
 /// minimiser clipped to the box. Returns None with `res` filled when it ends at a KKT point of
 /// the full problem; otherwise why it stopped, with `last` holding its last restricted KKT
 /// point (if any).

@@ -1,5 +1,7 @@
 #include "box_pass.hpp"
 
+#include "hygipo/blas.hpp"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -144,12 +146,24 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   fixed_idx.reserve(static_cast<size_t>(n));
   Vector& z_fixed = ctx.ws.z_fixed;
   BoxPassWorkspace& w = ctx.ws;
-  bool ve_ready = false;  // L⁻¹Eᵀ is computed on first use
+  bool ve_ready = false;    // L⁻¹Eᵀ is computed on first use
+  bool hiet_ready = false;  // H⁻¹Eᵀ likewise
   const double pivot_tol = settings.box_pass_pivot_tol;
   auto singular = [pivot_tol](const auto& llt) {
     if (llt.info() != Eigen::Success) return true;
     const auto d = llt.matrixLLT().diagonal();
     return d.minCoeff() <= pivot_tol * d.maxCoeff();
+  };
+  // A range-space Gram matrix (lower triangle) factored in place by LAPACK; false when it is
+  // singular by box_pass_pivot_tol. λ = S⁻¹ rhs then takes the two triangular solves.
+  auto factor_gram = [pivot_tol](Eigen::Ref<Matrix> S) {
+    if (!cholesky_lower_in_place(S.data(), S.rows(), S.outerStride(), 1)) return false;
+    const auto d = S.diagonal();
+    return d.size() == 0 || d.minCoeff() > pivot_tol * d.maxCoeff();
+  };
+  auto solve_gram = [](const Eigen::Ref<const Matrix>& S, Eigen::Ref<Vector> x) {
+    S.triangularView<Eigen::Lower>().solveInPlace(x);
+    S.triangularView<Eigen::Lower>().transpose().solveInPlace(x);
   };
   std::vector<std::uint64_t>& seen = ctx.ws.seen;
   seen.clear();
@@ -211,11 +225,58 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     // Flop estimates of the two ways (the factor update counts as a refactorization when
     // many indices change).
     const auto m = static_cast<double>(na + nw);
-    const double cost_range = static_cast<double>(n) * m * m / 2 + m * m * m / 3 +
+    // The Gram product and the unit solves that H⁻¹ would replace by a gather.
+    const double gram_flops = static_cast<double>(n) * m * m / 2 +
                               static_cast<double>(ctx.units.missing(fixed_idx)) *
                                   static_cast<double>(n * n);
+    const double cost_range =
+        m * m * m / 3 + (ctx.inverse.ready() ? static_cast<double>(n) * m : gram_flops);
     const double cost_null =
         static_cast<double>(nf) * static_cast<double>(nf) * static_cast<double>(nf) / 3;
+    if (cost_range < cost_null && !ctx.inverse.ready() && ctx.inverse.charge(gram_flops, settings.inverse_after))
+      ctx.inverse.form();  // on failure (singular factor) the products below are used
+    if (cost_range < cost_null && ctx.inverse.ready()) {
+      const Matrix& Hi = ctx.inverse.matrix();
+      ctx.used_inverse = true;
+      if (nw > 0 && !hiet_ready) {
+        w.HiEt.resize(n, nw);  // same size from call to call: no allocation after the first
+        w.HiEt.noalias() = Hi * E.transpose();
+        hiet_ready = true;
+      }
+      const Index nm = na + nw;
+      reserve(w.S, nm, nm);
+      reserve(w.rhs, nm);
+      reserve(w.lambda, nm);
+      reserve(w.shift, n);
+      // S = N H⁻¹ Nᵀ (lower triangle), N = [e_iᵀ (i ∈ A); E].
+      auto S = w.S.topLeftCorner(nm, nm);
+      for (Index b = 0; b < na; ++b) {
+        const double* column = Hi.data() + fixed_idx[b] * Hi.outerStride();
+        for (Index a = b; a < na; ++a) S(a, b) = column[fixed_idx[a]];
+        for (Index r = 0; r < nw; ++r) S(na + r, b) = w.HiEt(fixed_idx[b], r);
+      }
+      if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt;
+      if (!factor_gram(S)) return QpFailure::DependentConstraints;
+      auto rhs = w.rhs.head(nm);
+      for (Index a = 0; a < na; ++a)
+        rhs[a] = ctx.z_unconstrained[fixed_idx[a]] - z_fixed[fixed_idx[a]];
+      if (nw > 0) rhs.tail(nw) = E * ctx.z_unconstrained - e;
+      auto lambda = w.lambda.head(nm);
+      lambda = rhs;
+      solve_gram(S, lambda);
+      // z = z_u − H⁻¹Nᵀλ.
+      auto shift = w.shift.head(n);
+      if (nw > 0) shift.noalias() = w.HiEt * lambda.tail(nw);
+      else shift.setZero();
+      for (Index a = 0; a < na; ++a) shift += lambda[a] * Hi.col(fixed_idx[a]);
+      z = ctx.z_unconstrained - shift;
+      for (Index i : fixed_idx) z[i] = z_fixed[i];  // exact bounds (roundoff of the solve)
+      y = lambda.tail(nw);
+      if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
+      mu.setZero();
+      for (Index a = 0; a < na; ++a) mu[fixed_idx[a]] = lambda[a];
+      continue;
+    }
     if (cost_range < cost_null) {
       ctx.units.ensure(fixed_idx);
       if (nw > 0 && !ve_ready) {
@@ -235,15 +296,15 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       if (nw > 0) V.rightCols(nw) = w.Ve;
       auto S = w.S.topLeftCorner(nm, nm);
       S.setZero();
-      S.selfadjointView<Eigen::Lower>().rankUpdate(V.transpose());
-      Eigen::LLT<Eigen::Ref<Matrix>> llt(S);  // factors S in place
-      if (singular(llt)) return QpFailure::DependentConstraints;
+      syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(), 1);
+      if (!factor_gram(S)) return QpFailure::DependentConstraints;
       auto rhs = w.rhs.head(nm);
       for (Index a = 0; a < na; ++a)
         rhs[a] = ctx.z_unconstrained[fixed_idx[a]] - z_fixed[fixed_idx[a]];
       if (nw > 0) rhs.tail(nw) = E * ctx.z_unconstrained - e;
       auto lambda = w.lambda.head(nm);
-      lambda = llt.solve(rhs);
+      lambda = rhs;
+      solve_gram(S, lambda);
       auto shift = w.shift.head(n);
       shift.noalias() = V * lambda;
       ctx.L_full.transpose().triangularView<Eigen::Upper>().solveInPlace(shift);

@@ -20,6 +20,7 @@ struct BoxPassWorkspace {
   // reallocate a matrix on every size change).
   Matrix Ve;          ///< L⁻¹Eᵀ (n × nw)
   Matrix V, S, Z, Ef; ///< range-space V = L⁻¹Nᵀ, its Gram matrix; null-space Z and E_F
+  Matrix HiEt;        ///< H⁻¹Eᵀ (n × nw), for range-space solves through H⁻¹
   Vector rhs, lambda, shift, r2, schur_rhs;
   std::vector<int> next;
   /// Fingerprints of the active sets already tried in this call (cycle detection).
@@ -35,7 +36,9 @@ struct PdasContext {
   const Vector& z_unconstrained;  ///< −H⁻¹g
   SubsetCholesky& chol;        ///< factor of H_FF (null-space solves)
   UnitSolves& units;           ///< L⁻¹e_i (range-space solves)
+  InverseHessian& inverse;     ///< H⁻¹ (range-space solves once it pays for itself)
   BoxPassWorkspace& ws;
+  bool used_inverse = false;   ///< set when a range-space step used H⁻¹
 };
 
 /// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box problem with
@@ -46,7 +49,8 @@ struct PdasContext {
 ///  - null space: the Cholesky factor of H_FF (updated when F changes little), z_F from
 ///    H_FF z_F = −g_F − H_FA z_A and the rows through the Schur complement E_F H_FF⁻¹ E_Fᵀ;
 ///  - range space: the factor of the full H, V = L⁻¹Nᵀ, λ = (VᵀV)⁻¹(N z_u − b) and
-///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y.
+///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y. Once H⁻¹ is
+///    formed (InverseHessian's rule), VᵀV = N H⁻¹ Nᵀ is gathered from it and z = z_u − H⁻¹Nᵀλ.
 /// A fixed point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb,
 /// 0 free). PDAS converges in finitely many steps when H is an M-matrix; for the update's dense H
 /// it usually settles in 2–20 iterations but may also cycle, so the iterations stop when an

@@ -1,5 +1,7 @@
 #include "subset_cholesky.hpp"
 
+#include "hygipo/blas.hpp"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -28,9 +30,7 @@ bool SubsetCholesky::factor(const std::vector<Index>& free) {
   const auto nf = size();
   for (Index b = 0; b < nf; ++b)
     for (Index a = b; a < nf; ++a) L_(a, b) = H(free_[a], free_[b]);
-  Eigen::Ref<Matrix> block = L_.topLeftCorner(nf, nf);
-  Eigen::LLT<Eigen::Ref<Matrix>> llt(block);
-  return llt.info() == Eigen::Success;
+  return cholesky_lower_in_place(L_.data(), nf, L_.outerStride(), 1);  // LAPACK, one thread
 }
 
 void SubsetCholesky::assign_full(const Matrix& L_full) {
@@ -145,6 +145,31 @@ void UnitSolves::ensure(const std::vector<Index>& idx) {
   L_->triangularView<Eigen::Lower>().solveInPlace(B);
   for (Index j = 0; j < k; ++j) slot_[missing_[j]] = used_ + j;
   used_ += k;
+}
+
+void InverseHessian::begin(const Matrix& L) {
+  L_ = &L;
+  ready_ = false;
+  spent_ = 0;
+}
+
+double InverseHessian::cost() const {
+  const auto n = static_cast<double>(L_ ? L_->rows() : 0);
+  return 2.0 * n * n * n / 3.0;
+}
+
+bool InverseHessian::charge(double flops, double after) {
+  spent_ += flops;
+  return spent_ >= after * cost();
+}
+
+bool InverseHessian::form() {
+  const Index n = L_->rows();
+  if (inverse_.rows() != n || inverse_.cols() != n) inverse_.resize(n, n);
+  inverse_.triangularView<Eigen::Lower>() = L_->triangularView<Eigen::Lower>();
+  ready_ = cholesky_inverse_in_place(inverse_.data(), n, inverse_.outerStride()) &&
+           inverse_.allFinite();
+  return ready_;
 }
 
 }  // namespace hygipo::qp_detail

@@ -97,4 +97,32 @@ class UnitSolves {
   std::vector<Index> missing_;
 };
 
+/// H⁻¹ = L⁻ᵀL⁻¹ of the full factor, for range-space solves whose Gram matrix N H⁻¹ Nᵀ is then a
+/// gather of its entries (m³/3 for the factorization instead of n·m²/2 more for the product).
+/// Forming it costs 2n³/3 flops, about as much as 15 range-space Gram products at n = 1859 and
+/// |A| = 550, so it is formed only once the range-space products since begin() have cost as
+/// much (the rent-or-buy rule: never more than twice the cheaper of the two in hindsight), and
+/// kept for every later solve of the same factor (the trust-region loop's radii).
+class InverseHessian {
+ public:
+  /// Forgets the inverse and the flops charged; L (borrowed) is the factor to invert.
+  void begin(const Matrix& L);
+  bool ready() const { return ready_; }
+  /// Flops of forming H⁻¹ (dpotri).
+  double cost() const;
+  /// Records flops spent on range-space Gram products that H⁻¹ would have saved; true when
+  /// they have reached `after` · cost(), i.e. the inverse should be formed now
+  /// (QpSettings::inverse_after).
+  bool charge(double flops, double after);
+  /// Forms H⁻¹; false (and not ready) if the factor is singular.
+  bool form();
+  const Matrix& matrix() const { return inverse_; }
+
+ private:
+  const Matrix* L_ = nullptr;
+  Matrix inverse_;
+  bool ready_ = false;
+  double spent_ = 0;
+};
+
 }  // namespace hygipo::qp_detail

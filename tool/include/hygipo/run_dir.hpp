@@ -41,12 +41,12 @@ class RunDirectory {
 
 /// Bytes the learner allocates for a policy with `parameters` parameters (k): the update keeps
 /// kDenseMatricesPerUpdate k × k matrices (the model Hessian H, the output metric G, the QP
-/// Hessian H + damping, its Cholesky factor, the QP's Gram/null-space work) and
-/// `sensitivity_rows` rows of k entries (the lifted sensitivities M_θ of the cost, constraint
-/// and input rows of every rollout of a batch, and the weighted cost rows). For the default
-/// network (k = 1859, batch 4, horizon 400) this is 406 MB; the measured peak RSS of
-/// `hygipo train` is 434 MB.
-inline constexpr int kDenseMatricesPerUpdate = 5;
+/// Hessian H + damping, its Cholesky factor, the QP's Gram/null-space work, and H⁻¹, which
+/// the QP forms when its range-space steps pay for it) and `sensitivity_rows` rows of k
+/// entries (the lifted sensitivities M_θ of the cost, constraint and input rows of every
+/// rollout of a batch, and the weighted cost rows). For the default network (k = 1859,
+/// batch 4, horizon 400) this is 434 MB.
+inline constexpr int kDenseMatricesPerUpdate = 6;
 double learner_memory_bytes(std::int64_t parameters, std::int64_t sensitivity_rows);
 /// The machine's physical memory in bytes (`HYGIPO_MEMORY_LIMIT_BYTES` in the environment
 /// replaces it); 0 when unknown.
