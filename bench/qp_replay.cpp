@@ -70,8 +70,7 @@ struct Attempt {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  use_single_threaded_blas();  // as in training: the solver's own loops are the only threads
+int replay(int argc, char** argv) {
   int repeat = 1;
   std::string settings_text = "{}";
   std::vector<std::string> dirs;
@@ -149,4 +148,14 @@ int main(int argc, char** argv) {
   }
   std::printf("total (first repetition): %.3f s, %d iterations\n", total, total_iterations);
   return 0;
+}
+
+int main(int argc, char** argv) {
+  use_single_threaded_blas();  // as in training: the solver's own loops are the only threads
+  try {
+    return replay(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hygipo_qp_replay: error: %s\n", e.what());
+    return 2;
+  }
 }
