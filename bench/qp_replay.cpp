@@ -6,6 +6,7 @@
 //     build/hygipo_qp_replay DIR/trial_0_update_11_attempt_*      (one update, attempts in order)
 //     build/hygipo_qp_replay --repeat 3 DIR/*                     (updates grouped by name)
 #include <algorithm>
+#include <cstdlib>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -72,12 +73,17 @@ struct Attempt {
 
 int replay(int argc, char** argv) {
   int repeat = 1;
-  std::string settings_text = "{}";
   std::vector<std::string> dirs;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--repeat" && i + 1 < argc) repeat = std::stoi(argv[++i]);
-    else dirs.push_back(a);
+    if (a == "--repeat") {
+      const std::string value = i + 1 < argc ? argv[++i] : "";
+      repeat = std::atoi(value.c_str());
+      if (repeat < 1 || value.find_first_not_of("0123456789") != std::string::npos)
+        throw std::runtime_error("--repeat needs a count ≥ 1, got '" + value + "'");
+    } else {
+      dirs.push_back(a);
+    }
   }
   if (dirs.empty()) {
     std::fprintf(stderr, "usage: hygipo_qp_replay [--repeat N] QP_DIR...\n");
