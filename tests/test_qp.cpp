@@ -4,9 +4,11 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <limits>
 
+#include <Eigen/QR>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
 #include "hygipo/qp.hpp"
@@ -174,6 +176,28 @@ TEST(Qp, RangeSpaceStepsThroughTheInverseGiveTheSameSolution) {
     EXPECT_LT((a.z - b.z).lpNorm<Eigen::Infinity>(), 1e-8 * (1 + b.z.lpNorm<Eigen::Infinity>()));
     EXPECT_GT(a.active_bounds + a.active_rows, 0);
   }
+}
+
+TEST(Qp, AnInaccurateInverseIsNotUsed) {
+  // H with condition ~1e11 (eigenvalues 1 … 1e-11 on a random orthogonal basis): its computed
+  // inverse misses H·H⁻¹ = I by far more than kInverseResidualTol, so the range-space steps
+  // keep the products with L⁻¹ even with inverse_after = 0.
+  RandomQp p = make_problem(7, 120, 120, 60, 50.0);
+  const Eigen::HouseholderQR<Matrix> qr(p.V);
+  const Matrix Q = qr.householderQ();
+  Vector eigenvalues(120);
+  for (Index i = 0; i < 120; ++i) eigenvalues[i] = std::pow(10.0, -11.0 * static_cast<double>(i) / 119.0);
+  p.H = Q * eigenvalues.asDiagonal() * Q.transpose();
+  p.H = 0.5 * (p.H + p.H.transpose()).eval();
+  const Vector z_u = -p.H.llt().solve(p.g);
+  p.lb = -0.5 * z_u.cwiseAbs();  // every entry of z_u outside the box: the box pass runs
+  p.ub = 0.5 * z_u.cwiseAbs();
+  QpSettings s;
+  s.inverse_after = 0;
+  const QpResult r = solve_qp(p.H, p.g, p.lb, p.ub, p.blocks, s);
+  EXPECT_TRUE(r.used_box_pass);
+  EXPECT_FALSE(r.used_inverse);
+  EXPECT_EQ(r.status, QpStatus::Solved);
 }
 
 TEST(Qp, OneFactorServesSeveralRadii) {

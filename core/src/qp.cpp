@@ -102,7 +102,7 @@ struct QpSolver::Impl {
     }
     factored = factored && z_unconstrained.allFinite();
     units.begin(factor);
-    inverse.begin(factor);
+    inverse.begin(factor, H_);
   }
   const Matrix& L() const { return factor; }
   void solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,

@@ -147,9 +147,10 @@ void UnitSolves::ensure(const std::vector<Index>& idx) {
   used_ += k;
 }
 
-void InverseHessian::begin(const Matrix& L) {
+void InverseHessian::begin(const Matrix& L, const Matrix& H) {
   L_ = &L;
-  ready_ = false;
+  H_ = &H;
+  ready_ = tried_ = false;
   spent_ = 0;
 }
 
@@ -160,15 +161,22 @@ double InverseHessian::cost() const {
 
 bool InverseHessian::charge(double flops, double after) {
   spent_ += flops;
-  return spent_ >= after * cost();
+  return !tried_ && spent_ >= after * cost();
 }
 
 bool InverseHessian::form() {
+  tried_ = true;
   const Index n = L_->rows();
   if (inverse_.rows() != n || inverse_.cols() != n) inverse_.resize(n, n);
   inverse_.triangularView<Eigen::Lower>() = L_->triangularView<Eigen::Lower>();
   ready_ = cholesky_inverse_in_place(inverse_.data(), n, inverse_.outerStride()) &&
            inverse_.allFinite();
+  for (const Index j : {Index{0}, n / 2, n - 1}) {
+    if (!ready_ || n == 0) break;
+    residual_.noalias() = (*H_) * inverse_.col(j);
+    residual_[j] -= 1.0;
+    ready_ = residual_.lpNorm<Eigen::Infinity>() <= kInverseResidualTol;
+  }
   return ready_;
 }
 

@@ -103,25 +103,33 @@ class UnitSolves {
 /// |A| = 550, so it is formed only once the range-space products since begin() have cost as
 /// much (the rent-or-buy rule: never more than twice the cheaper of the two in hindsight), and
 /// kept for every later solve of the same factor (the trust-region loop's radii).
+/// Largest |H·H⁻¹ − I| entry on the checked columns for H⁻¹ to be used.
+constexpr double kInverseResidualTol = 1e-8;
+
 class InverseHessian {
  public:
-  /// Forgets the inverse and the flops charged; L (borrowed) is the factor to invert.
-  void begin(const Matrix& L);
+  /// Forgets the inverse and the flops charged; L (borrowed) is the factor of H (borrowed) to
+  /// invert.
+  void begin(const Matrix& L, const Matrix& H);
   bool ready() const { return ready_; }
   /// Flops of forming H⁻¹ (dpotri).
   double cost() const;
   /// Records flops spent on range-space Gram products that H⁻¹ would have saved; true when
   /// they have reached `after` · cost(), i.e. the inverse should be formed now
-  /// (QpSettings::inverse_after).
+  /// (QpSettings::inverse_after), and it has not been tried before.
   bool charge(double flops, double after);
-  /// Forms H⁻¹; false (and not ready) if the factor is singular.
+  /// Forms H⁻¹ (once per begin()); false, and not ready, if the factor is singular or H⁻¹ is
+  /// not accurate: H·H⁻¹ must match I to kInverseResidualTol on the first, middle and last
+  /// columns (otherwise, for H too ill-conditioned, the products with L⁻¹ stay in use).
   bool form();
   const Matrix& matrix() const { return inverse_; }
 
  private:
   const Matrix* L_ = nullptr;
+  const Matrix* H_ = nullptr;
   Matrix inverse_;
-  bool ready_ = false;
+  Vector residual_;
+  bool ready_ = false, tried_ = false;
   double spent_ = 0;
 };
 
