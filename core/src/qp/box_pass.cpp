@@ -235,68 +235,45 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         static_cast<double>(nf) * static_cast<double>(nf) * static_cast<double>(nf) / 3;
     if (cost_range < cost_null && !ctx.inverse.ready() && ctx.inverse.charge(gram_flops, settings.inverse_after))
       ctx.inverse.form();  // on failure (singular factor) the products below are used
-    if (cost_range < cost_null && ctx.inverse.ready()) {
-      const Matrix& Hi = ctx.inverse.matrix();
-      ctx.used_inverse = true;
-      if (nw > 0 && !hiet_ready) {
-        w.HiEt.resize(n, nw);  // same size from call to call: no allocation after the first
-        w.HiEt.noalias() = Hi * E.transpose();
-        hiet_ready = true;
-      }
-      const Index nm = na + nw;
-      reserve(w.S, nm, nm);
-      reserve(w.rhs, nm);
-      reserve(w.lambda, nm);
-      reserve(w.shift, n);
-      // S = N H⁻¹ Nᵀ (lower triangle), N = [e_iᵀ (i ∈ A); E].
-      auto S = w.S.topLeftCorner(nm, nm);
-      for (Index b = 0; b < na; ++b) {
-        const double* column = Hi.data() + fixed_idx[b] * Hi.outerStride();
-        for (Index a = b; a < na; ++a) S(a, b) = column[fixed_idx[a]];
-        for (Index r = 0; r < nw; ++r) S(na + r, b) = w.HiEt(fixed_idx[b], r);
-      }
-      if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt;
-      if (!factor_gram(S)) return QpFailure::DependentConstraints;
-      auto rhs = w.rhs.head(nm);
-      for (Index a = 0; a < na; ++a)
-        rhs[a] = ctx.z_unconstrained[fixed_idx[a]] - z_fixed[fixed_idx[a]];
-      if (nw > 0) rhs.tail(nw) = E * ctx.z_unconstrained - e;
-      auto lambda = w.lambda.head(nm);
-      lambda = rhs;
-      solve_gram(S, lambda);
-      // z = z_u − H⁻¹Nᵀλ.
-      auto shift = w.shift.head(n);
-      if (nw > 0) shift.noalias() = w.HiEt * lambda.tail(nw);
-      else shift.setZero();
-      for (Index a = 0; a < na; ++a) shift += lambda[a] * Hi.col(fixed_idx[a]);
-      z = ctx.z_unconstrained - shift;
-      for (Index i : fixed_idx) z[i] = z_fixed[i];  // exact bounds (roundoff of the solve)
-      y = lambda.tail(nw);
-      if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
-      mu.setZero();
-      for (Index a = 0; a < na; ++a) mu[fixed_idx[a]] = lambda[a];
-      continue;
-    }
     if (cost_range < cost_null) {
-      ctx.units.ensure(fixed_idx);
-      if (nw > 0 && !ve_ready) {
-        w.Ve.resize(n, nw);  // same size from call to call: no allocation after the first
-        w.Ve = E.transpose();
-        ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(w.Ve);
-        ve_ready = true;
-      }
+      // λ = S⁻¹(N z_u − b) with S = N H⁻¹ Nᵀ, then z = z_u − H⁻¹Nᵀλ.
       const Index nm = na + nw;
-      reserve(w.V, n, nm);
       reserve(w.S, nm, nm);
       reserve(w.rhs, nm);
       reserve(w.lambda, nm);
       reserve(w.shift, n);
-      auto V = w.V.topLeftCorner(n, nm);
-      for (Index a = 0; a < na; ++a) V.col(a) = ctx.units.col(fixed_idx[a]);
-      if (nw > 0) V.rightCols(nw) = w.Ve;
       auto S = w.S.topLeftCorner(nm, nm);
-      S.setZero();
-      syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(), 1);
+      auto shift = w.shift.head(n);
+      const bool through_inverse = ctx.inverse.ready();
+      if (through_inverse) {  // S gathered from H⁻¹ (lower triangle)
+        ctx.used_inverse = true;
+        const Matrix& Hi = ctx.inverse.matrix();
+        if (nw > 0 && !hiet_ready) {
+          w.HiEt.resize(n, nw);  // same size from call to call: no allocation after the first
+          w.HiEt.noalias() = Hi * E.transpose();
+          hiet_ready = true;
+        }
+        for (Index b = 0; b < na; ++b) {
+          const double* column = Hi.data() + fixed_idx[b] * Hi.outerStride();
+          for (Index a = b; a < na; ++a) S(a, b) = column[fixed_idx[a]];
+          for (Index r = 0; r < nw; ++r) S(na + r, b) = w.HiEt(fixed_idx[b], r);
+        }
+        if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt;
+      } else {  // S = VᵀV with V = L⁻¹Nᵀ
+        ctx.units.ensure(fixed_idx);
+        if (nw > 0 && !ve_ready) {
+          w.Ve.resize(n, nw);  // same size from call to call: no allocation after the first
+          w.Ve = E.transpose();
+          ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(w.Ve);
+          ve_ready = true;
+        }
+        reserve(w.V, n, nm);
+        auto V = w.V.topLeftCorner(n, nm);
+        for (Index a = 0; a < na; ++a) V.col(a) = ctx.units.col(fixed_idx[a]);
+        if (nw > 0) V.rightCols(nw) = w.Ve;
+        S.setZero();
+        syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(), 1);
+      }
       if (!factor_gram(S)) return QpFailure::DependentConstraints;
       auto rhs = w.rhs.head(nm);
       for (Index a = 0; a < na; ++a)
@@ -305,9 +282,15 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       auto lambda = w.lambda.head(nm);
       lambda = rhs;
       solve_gram(S, lambda);
-      auto shift = w.shift.head(n);
-      shift.noalias() = V * lambda;
-      ctx.L_full.transpose().triangularView<Eigen::Upper>().solveInPlace(shift);
+      if (through_inverse) {
+        const Matrix& Hi = ctx.inverse.matrix();
+        if (nw > 0) shift.noalias() = w.HiEt * lambda.tail(nw);
+        else shift.setZero();
+        for (Index a = 0; a < na; ++a) shift += lambda[a] * Hi.col(fixed_idx[a]);
+      } else {
+        shift.noalias() = w.V.topLeftCorner(n, nm) * lambda;
+        ctx.L_full.transpose().triangularView<Eigen::Upper>().solveInPlace(shift);
+      }
       z = ctx.z_unconstrained - shift;
       for (Index i : fixed_idx) z[i] = z_fixed[i];  // exact bounds (roundoff of the solve)
       y = lambda.tail(nw);
