@@ -5,11 +5,13 @@
 //
 //     build/hygipo_qp_replay DIR/trial_0_update_11_attempt_*      (one update, attempts in order)
 //     build/hygipo_qp_replay --repeat 3 DIR/*                     (updates grouped by name)
+//     build/hygipo_qp_replay --set max_block_rounds=40 DIR/*      (a qp.* setting changed)
 #include <algorithm>
 #include <cstdlib>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <regex>
@@ -19,6 +21,7 @@
 
 #include "hygipo/blas.hpp"
 #include "hygipo/qp.hpp"
+#include "hygipo/settings_fields.hpp"
 
 using namespace hygipo;
 
@@ -64,7 +67,32 @@ Matrix read_npy(const std::string& path) {
 
 Vector read_vector(const std::string& path) { return read_npy(path).col(0); }
 
-struct Attempt {
+/// Sets the numeric qp.* field `key` (its name in docs/formats.md without "qp.") to `value`.
+void set_qp_field(QpSettings& settings, const std::string& assignment) {
+  const auto eq = assignment.find('=');
+  if (eq == std::string::npos)
+    throw std::runtime_error("--set needs KEY=VALUE (a qp.* key without 'qp.'), got '" + assignment + "'");
+  const std::string key = assignment.substr(0, eq), text = assignment.substr(eq + 1);
+  char* end = nullptr;
+  const double value = text == "inf" ? std::numeric_limits<double>::infinity() : std::strtod(text.c_str(), &end);
+  if (text != "inf" && (text.empty() || *end != '\0'))
+    throw std::runtime_error("--set " + key + ": '" + text + "' is not a number");
+  for (const auto& field : qp_fields()) {
+    if (field.key != key) continue;
+    if (const auto* d = std::get_if<double& (*)(QpSettings&)>(&field.access)) {
+      (*d)(settings) = value;
+    } else if (const auto* i = std::get_if<int& (*)(QpSettings&)>(&field.access)) {
+      (*i)(settings) = static_cast<int>(value);
+    } else {
+      throw std::runtime_error("--set " + key + ": not a numeric setting");
+    }
+    fields::check(qp_fields(), settings);
+    return;
+  }
+  throw std::runtime_error("--set: no qp setting '" + key + "' (docs/formats.md lists the qp.* keys)");
+}
+
+struct ExportedAttempt {
   std::string dir;
   int attempt = 0;
 };
@@ -73,6 +101,7 @@ struct Attempt {
 
 int replay(int argc, char** argv) {
   int repeat = 1;
+  QpSettings settings;
   std::vector<std::string> dirs;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -81,16 +110,19 @@ int replay(int argc, char** argv) {
       repeat = std::atoi(value.c_str());
       if (repeat < 1 || value.find_first_not_of("0123456789") != std::string::npos)
         throw std::runtime_error("--repeat needs a count ≥ 1, got '" + value + "'");
+    } else if (a == "--set") {
+      if (i + 1 >= argc) throw std::runtime_error("--set needs KEY=VALUE");
+      set_qp_field(settings, argv[++i]);
     } else {
       dirs.push_back(a);
     }
   }
   if (dirs.empty()) {
-    std::fprintf(stderr, "usage: hygipo_qp_replay [--repeat N] QP_DIR...\n");
+    std::fprintf(stderr, "usage: hygipo_qp_replay [--repeat N] [--set KEY=VALUE]... QP_DIR...\n");
     return 2;
   }
   // Group the attempts by update (the name without its _attempt_N suffix).
-  std::map<std::string, std::vector<Attempt>> updates;
+  std::map<std::string, std::vector<ExportedAttempt>> updates;
   const std::regex name_re("(.*)_attempt_(\\d+)/?$");
   for (const std::string& d : dirs) {
     std::smatch m;
@@ -100,12 +132,11 @@ int replay(int argc, char** argv) {
     }
     updates[m[1].str()].push_back({d, std::stoi(m[2].str())});
   }
-  const QpSettings settings;
   double total = 0;
   int total_iterations = 0;
   for (auto& [name, attempts] : updates) {
     std::sort(attempts.begin(), attempts.end(),
-              [](const Attempt& a, const Attempt& b) { return a.attempt < b.attempt; });
+              [](const ExportedAttempt& a, const ExportedAttempt& b) { return a.attempt < b.attempt; });
     const std::string& d0 = attempts.front().dir;
     const Matrix P = read_npy(d0 + "/P.npy");
     const Vector q = read_vector(d0 + "/q.npy");
@@ -129,7 +160,7 @@ int replay(int argc, char** argv) {
       solver.setup(P, q, 1);
       const double setup = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       double update_total = setup;
-      for (const Attempt& a : attempts) {
+      for (const ExportedAttempt& a : attempts) {
         const Vector lb = read_vector(a.dir + "/box_l.npy"), ub = read_vector(a.dir + "/box_u.npy");
         nlohmann::json meta;
         std::ifstream(a.dir + "/meta.json") >> meta;
