@@ -170,10 +170,10 @@ int replay(int argc, char** argv) {
         const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
         update_total += secs;
         const double f_ref = meta["objective"].get<double>();
-        std::printf("%s attempt %d: %s, %d it, %.3f s, rows %d bounds %d, box pass %d exit %s, "
+        std::printf("%s attempt %d: %s, %d it, %.3f s, rows %d bounds %d, row checks %d, box pass %d exit %s, "
                     "objective rel. diff %.1e (exported %d it, %.3f s)\n",
                     name.c_str(), a.attempt, to_string(res.status).c_str(), res.iterations, secs,
-                    res.active_rows, res.active_bounds, res.used_box_pass ? 1 : 0,
+                    res.active_rows, res.active_bounds, res.row_checks, res.used_box_pass ? 1 : 0,
                     to_string(res.block_phase_exit).c_str(),
                     std::abs(res.objective - f_ref) / std::max(1.0, std::abs(f_ref)),
                     meta["iterations"].get<int>(), meta["solve_seconds"].get<double>());
