@@ -36,3 +36,32 @@ def test_one_active_row_is_the_projection_onto_its_half_space():
     assert r["active_bounds"] == 0
     assert r["block_phase_exit"] == "none"
     assert r["row_checks"] >= 1
+
+
+def test_the_inverse_hessian_path_is_reported_and_gives_the_same_solution():
+    # A dense, well-conditioned H and a box that cuts the largest ~15 % of the unconstrained
+    # minimiser: the box pass takes range-space steps, through H⁻¹ with inverse_after 0 and
+    # through products with L⁻¹ with inverse_after "inf".
+    rng = np.random.default_rng(3)
+    k = 120
+    V = rng.uniform(-1.0, 1.0, (k, k))
+    P = V.T @ V + 0.1 * np.eye(k)
+    q = rng.uniform(-5.0, 5.0, k)
+    z_u = -np.linalg.solve(P, q)
+    radius = np.sort(np.abs(z_u))[int(0.85 * k)]
+    box_l, box_u = -radius * np.ones(k), radius * np.ones(k)
+    no_rows = np.zeros((0, k))
+    with_inverse = _core.solve_qp(P, q, no_rows, np.zeros(0), np.zeros(0), box_l, box_u,
+                                  settings_json='{"inverse_after": 0}')
+    without = _core.solve_qp(P, q, no_rows, np.zeros(0), np.zeros(0), box_l, box_u,
+                             settings_json='{"inverse_after": "inf"}')
+    assert with_inverse["status"] == without["status"] == "solved"
+    assert with_inverse["used_box_pass"] and with_inverse["used_inverse"] is True
+    assert without["used_inverse"] is False
+    np.testing.assert_allclose(with_inverse["x"], without["x"], atol=1e-10)
+    # KKT of the box QP: the gradient vanishes on the free variables and points outward at a bound.
+    x = with_inverse["x"]
+    grad = P @ x + q
+    free = (x > box_l + 1e-12) & (x < box_u - 1e-12)
+    assert np.abs(grad[free]).max() < 1e-8
+    assert np.all(grad[x >= box_u - 1e-12] <= 1e-8) and np.all(grad[x <= box_l + 1e-12] >= -1e-8)
