@@ -97,15 +97,15 @@ class UnitSolves {
   std::vector<Index> missing_;
 };
 
+/// Largest |H·H⁻¹ − I| entry on the checked columns for H⁻¹ to be used.
+constexpr double kInverseResidualTol = 1e-8;
+
 /// H⁻¹ = L⁻ᵀL⁻¹ of the full factor, for range-space solves whose Gram matrix N H⁻¹ Nᵀ is then a
 /// gather of its entries (m³/3 for the factorization instead of n·m²/2 more for the product).
 /// Forming it costs 2n³/3 flops, about as much as 15 range-space Gram products at n = 1859 and
 /// |A| = 550, so it is formed only once the range-space products since begin() have cost as
 /// much (the rent-or-buy rule: never more than twice the cheaper of the two in hindsight), and
 /// kept for every later solve of the same factor (the trust-region loop's radii).
-/// Largest |H·H⁻¹ − I| entry on the checked columns for H⁻¹ to be used.
-constexpr double kInverseResidualTol = 1e-8;
-
 class InverseHessian {
  public:
   /// Forgets the inverse and the flops charged; L (borrowed) is the factor of H (borrowed) to
