@@ -14,6 +14,7 @@
 #include "hygipo/qp.hpp"
 #include "hygipo/qp_low_rank.hpp"
 #include "hygipo/rng.hpp"
+#include "qp/row_candidates.hpp"
 
 namespace {
 using namespace hygipo;
@@ -446,4 +447,56 @@ TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {
   }
   EXPECT_EQ(r[0].iterations, r[1].iterations);
   EXPECT_EQ(0, std::memcmp(r[0].z.data(), r[1].z.data(), sizeof(double) * r[0].z.size()));
+}
+
+// A full row check that skips rows by its Cauchy–Schwarz bound (row_candidates.hpp) must find
+// every violated peak that a complete evaluation finds, along a path of small and large steps
+// (skipped rows, re-evaluated segments and whole-block refreshes all occur).
+TEST(QpRows, FullChecksThatSkipRowsFindEveryPeakACompleteEvaluationFinds) {
+  using qp_detail::Constraint;
+  using qp_detail::RowCandidates;
+  const Index n = 60, quantities = 3, steps = 200, m = quantities * steps;
+  Rng rng(21, 0);
+  std::vector<Matrix> rows(2, Matrix(m, n));
+  std::vector<RowBlock> blocks;
+  Vector z = Vector::Zero(n);
+  for (auto& C : rows) {
+    // Smooth in time (neighbouring steps nearly parallel, as lifted sensitivities are).
+    for (Index q = 0; q < quantities; ++q)
+      for (Index j = 0; j < n; ++j) {
+        const double a = rng.uniform(-1, 1), w = rng.uniform(0.01, 0.1);
+        for (Index t = 0; t < steps; ++t) C(t * quantities + q, j) = a * std::sin(w * t + j);
+      }
+    Vector hi = Vector::Constant(m, 1.0), lo = Vector::Constant(m, -1.0);
+    blocks.push_back(RowBlock{&C, lo, hi, quantities});
+  }
+  const double tol = 1e-9;
+  const auto none = [](int, Index) { return false; };
+  RowCandidates skipping, complete;
+  skipping.begin(blocks, n);
+  int checks = 0, violated_checks = 0;
+  for (int k = 0; k < 60; ++k) {
+    const double size = k % 10 == 9 ? 0.3 : k % 3 == 0 ? 0.02 : 0.002;
+    for (Index j = 0; j < n; ++j) z[j] += size * rng.uniform(-1, 1);
+    const bool clean = skipping.full_check(z, tol, none);
+    complete.begin(blocks, n);  // no reference point: every row is evaluated
+    ASSERT_EQ(clean, complete.full_check(z, tol, none)) << "check " << k;
+    ++checks;
+    violated_checks += !clean;
+    for (int b = 0; b < 2; ++b)
+      for (Index r = 0; r < m; ++r) {
+        const auto only_r = [b, r](int bb, Index rr) { return bb != b || rr != r; };
+        double best_complete = 0, best_skipping = 0;
+        Constraint c{};
+        const bool peak = complete.most_violated(z, tol, only_r, best_complete, c);
+        // A peak found by the complete evaluation is a candidate of the skipping one too (which
+        // may also keep violated candidates of earlier checks).
+        if (peak) {
+          ASSERT_TRUE(skipping.most_violated(z, tol, only_r, best_skipping, c))
+              << "check " << k << ", block " << b << ", row " << r;
+        }
+      }
+  }
+  EXPECT_EQ(checks, 60);
+  EXPECT_GT(violated_checks, 10);  // the path crosses the bounds
 }

@@ -168,12 +168,16 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   if (settings.max_block_rounds > 0 &&
       static_cast<double>(outside) > settings.box_pass_fraction * static_cast<double>(n)) {
     res.used_box_pass = true;
-    // From the previous solve's active sets if there is one, else (or if that fails) cold.
+    // From the previous solve's active sets if there is one, else (or if that fails before its
+    // first restricted KKT point) cold.
     const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained, &units, &inverse};
     QpFailure exit = QpFailure::BlockRoundLimit;
     if (warm.valid)
       exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, block_workspace, last, res);
-    if (!warm.valid || exit != QpFailure::None) {
+    // A warm block phase that failed after reaching a restricted KKT point hands that point to
+    // the exact phase: a cold block phase would add the same rows again (and, on the
+    // exported QPs where this happened, failed at the same row).
+    if (!warm.valid || (exit != QpFailure::None && !last.valid)) {
       last.valid = false;
       exit = block_phase(in, nullptr, lb, ub, blocks, settings, chol, block_workspace, last, res);
     }

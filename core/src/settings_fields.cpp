@@ -72,7 +72,7 @@ const SettingTable<QpSettings>& qp_fields() {
        +[](S& s) -> int& { return s.box_newton_max_iter; }, Range{1, 1e5}},
       {"low_rank_max_newton", "", "dual Newton iterations per working-row round of the low-rank form",
        +[](S& s) -> int& { return s.low_rank_max_newton; }, Range{1, 1e5}},
-      {"inverse_after", "", "form H⁻¹ for the box pass's range-space solves once the Gram products it saves cost this many times its formation (0: at once, inf: never)",
+      {"inverse_after", "", "form H⁻¹ for the box pass's range-space solves once the box-pass steps have cost this many times its formation more than they would with it (0: at once, inf: never)",
        +[](S& s) -> double& { return s.inverse_after; }, Range{0.0, std::numeric_limits<double>::infinity(), false, false, true}},
       {"pdas_dual_scale", "", "c = scale / mean(diag H) in the box pass's activity test",
        +[](S& s) -> double& { return s.pdas_dual_scale; }, Range{0.0, 1e15, true, false}},

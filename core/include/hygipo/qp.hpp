@@ -42,9 +42,9 @@ struct QpSettings {
   /// Newton iterations per working-row round of the low-rank form (hygipo/qp_low_rank.hpp);
   /// it converges in ~5–30 on update QPs.
   int low_rank_max_newton = 200;
-  /// The box pass's range-space solves form H⁻¹ (2n³/3 flops) once the Gram products it saves
-  /// have cost this many times as much since setup (rent or buy); 0 forms it at the first
-  /// range-space solve, +∞ never.
+  /// The box pass forms H⁻¹ (2n³/3 flops) for its range-space solves once its steps since setup
+  /// have cost this many times as much more than they would have with it (rent or buy); 0
+  /// forms it at the first step that it would make cheaper, +∞ never.
   double inverse_after = 1.0;
   /// PDAS weight c = pdas_dual_scale / mean(diag H) in the activity test z + cμ ≷ bound.
   double pdas_dual_scale = 1e-3;

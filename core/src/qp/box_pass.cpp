@@ -129,13 +129,17 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   const Index n = H.rows(), nw = E.rows();
   const double c = settings.pdas_dual_scale / std::max(H.diagonal().mean(), kDiagonalMeanFloor);
   // y holds one multiplier per row of E (the caller keeps the sizes equal).
-  // μ = −(Hz + g), with Hz formed in place.
+  // μ_i = −(Hz + g + Eᵀy)_i, the multiplier of a fixed variable's bound (H symmetric: row i is
+  // column i, so this costs n + |W| multiply-adds instead of a product with all of H).
+  const auto bound_multiplier = [&](Index i) {
+    double v = H.col(i).dot(z) + g[i];
+    if (nw > 0) v += E.col(i).dot(y);
+    return -v;
+  };
   Vector& mu = ctx.ws.mu;
-  mu.noalias() = H * z;
-  mu = -(mu + g);
-  if (nw > 0) mu.noalias() -= E.transpose() * y;
+  mu.setZero(n);
   for (Index i = 0; i < n; ++i)
-    if (active[i] == 0) mu[i] = 0;
+    if (active[i] != 0) mu[i] = bound_multiplier(i);
   std::vector<int>& next = ctx.ws.next;
   std::vector<char>& is_free = ctx.ws.is_free;
   std::vector<Index>& free_sorted = ctx.ws.free_sorted;
@@ -229,13 +233,19 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     const double gram_flops = static_cast<double>(n) * m * m / 2 +
                               static_cast<double>(ctx.units.missing(fixed_idx)) *
                                   static_cast<double>(n * n);
-    const double cost_range =
-        m * m * m / 3 + (ctx.inverse.ready() ? static_cast<double>(n) * m : gram_flops);
+    const double cost_range = m * m * m / 3 + gram_flops;
+    const double cost_range_inverse = m * m * m / 3 + static_cast<double>(n) * m;
+    const auto f = static_cast<double>(nf);
     const double cost_null =
-        static_cast<double>(nf) * static_cast<double>(nf) * static_cast<double>(nf) / 3;
-    if (cost_range < cost_null && !ctx.inverse.ready() && ctx.inverse.charge(gram_flops, settings.inverse_after))
-      ctx.inverse.form();  // on failure (singular factor) the products below are used
-    if (cost_range < cost_null) {
+        ctx.chol.move_flops(is_free, free_sorted) + f * f * (2 + 2 * static_cast<double>(nw));
+    // Rent or buy H⁻¹: each step without it is charged what it costs beyond the step with it.
+    if (!ctx.inverse.ready()) {
+      const double now = std::min(cost_range, cost_null);
+      if (cost_range_inverse < now &&
+          ctx.inverse.charge(now - cost_range_inverse, settings.inverse_after))
+        ctx.inverse.form();  // on failure (singular factor) the products below are used
+    }
+    if ((ctx.inverse.ready() ? cost_range_inverse : cost_range) < cost_null) {
       // λ = S⁻¹(N z_u − b) with S = N H⁻¹ Nᵀ, then z = z_u − H⁻¹Nᵀλ.
       const Index nm = na + nw;
       reserve(w.S, nm, nm);
@@ -249,8 +259,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         ctx.used_inverse = true;
         const Matrix& Hi = ctx.inverse.matrix();
         if (nw > 0 && !hiet_ready) {
-          w.HiEt.resize(n, nw);  // same size from call to call: no allocation after the first
-          w.HiEt.noalias() = Hi * E.transpose();
+          reserve(w.HiEt, n, nw);
+          w.HiEt.topLeftCorner(n, nw).noalias() = Hi * E.transpose();
           hiet_ready = true;
         }
         for (Index b = 0; b < na; ++b) {
@@ -258,19 +268,20 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
           for (Index a = b; a < na; ++a) S(a, b) = column[fixed_idx[a]];
           for (Index r = 0; r < nw; ++r) S(na + r, b) = w.HiEt(fixed_idx[b], r);
         }
-        if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt;
+        if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt.topLeftCorner(n, nw);
       } else {  // S = VᵀV with V = L⁻¹Nᵀ
         ctx.units.ensure(fixed_idx);
         if (nw > 0 && !ve_ready) {
-          w.Ve.resize(n, nw);  // same size from call to call: no allocation after the first
-          w.Ve = E.transpose();
-          ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(w.Ve);
+          reserve(w.Ve, n, nw);
+          auto Ve = w.Ve.topLeftCorner(n, nw);
+          Ve = E.transpose();
+          ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(Ve);
           ve_ready = true;
         }
         reserve(w.V, n, nm);
         auto V = w.V.topLeftCorner(n, nm);
         for (Index a = 0; a < na; ++a) V.col(a) = ctx.units.col(fixed_idx[a]);
-        if (nw > 0) V.rightCols(nw) = w.Ve;
+        if (nw > 0) V.rightCols(nw) = w.Ve.topLeftCorner(n, nw);
         S.setZero();
         syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(), 1);
       }
@@ -278,13 +289,16 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       auto rhs = w.rhs.head(nm);
       for (Index a = 0; a < na; ++a)
         rhs[a] = ctx.z_unconstrained[fixed_idx[a]] - z_fixed[fixed_idx[a]];
-      if (nw > 0) rhs.tail(nw) = E * ctx.z_unconstrained - e;
+      if (nw > 0) {
+        rhs.tail(nw).noalias() = E * ctx.z_unconstrained;
+        rhs.tail(nw) -= e;
+      }
       auto lambda = w.lambda.head(nm);
       lambda = rhs;
       solve_gram(S, lambda);
       if (through_inverse) {
         const Matrix& Hi = ctx.inverse.matrix();
-        if (nw > 0) shift.noalias() = w.HiEt * lambda.tail(nw);
+        if (nw > 0) shift.noalias() = w.HiEt.topLeftCorner(n, nw) * lambda.tail(nw);
         else shift.setZero();
         for (Index a = 0; a < na; ++a) shift += lambda[a] * Hi.col(fixed_idx[a]);
       } else {
@@ -302,8 +316,10 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     if (!ctx.chol.move_to(is_free, free_sorted)) return QpFailure::ReducedNotPositiveDefinite;
     const std::vector<Index>& F = ctx.chol.free();
     if (nf > 0) {
+      // H_·A z_A over the fixed columns only (z_fixed is 0 on F).
       Vector& hz_fixed = ctx.ws.hz_fixed;
-      hz_fixed.noalias() = H * z_fixed;  // H_·A z_A
+      hz_fixed.setZero(n);
+      for (Index b : fixed_idx) hz_fixed += z_fixed[b] * H.col(b);
       if (ctx.ws.z_free.size() != n) ctx.ws.z_free.resize(n);
       auto zf = ctx.ws.z_free.head(nf);
       for (Index a = 0; a < nf; ++a) zf[a] = -g[F[a]] - hz_fixed[F[a]];
@@ -337,10 +353,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       for (Index a = 0; a < nf; ++a) z[F[a]] = zf[a];
     }
     if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
-    mu.noalias() = H * z;
-    mu = -(mu + g);
-    if (nw > 0) mu.noalias() -= E.transpose() * y;
-    for (Index i : F) mu[i] = 0;
+    mu.setZero();
+    for (Index i : fixed_idx) mu[i] = bound_multiplier(i);
   }
   return QpFailure::BoxPassNoConvergence;
 }

@@ -1,5 +1,8 @@
 #include "row_candidates.hpp"
 
+#include <cmath>
+#include <limits>
+
 namespace hygipo::qp_detail {
 
 void RowCandidates::begin(const std::vector<RowBlock>& blocks, Index n) {
@@ -11,8 +14,18 @@ void RowCandidates::begin(const std::vector<RowBlock>& blocks, Index n) {
     in_cand_[b].assign(static_cast<size_t>(blocks[b].lo.size()), 0);
     largest = std::max(largest, blocks[b].lo.size());
   }
-  if (row_values_.size() < largest) row_values_.resize(largest);
   if (row_violation_.size() < largest) row_violation_.resize(largest);
+  if (segment_values_.size() < largest) segment_values_.resize(largest);
+  segments_.reserve(static_cast<size_t>(largest));
+  if (reference_.size() < blocks.size()) reference_.resize(blocks.size());
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    Reference& ref = reference_[b];
+    const Index m = blocks[b].lo.size();
+    if (ref.values.size() < m) ref.values.resize(m);
+    if (ref.norms.size() < m) ref.norms.resize(m);
+    if (ref.at.size() != n) ref.at.resize(n);
+    ref.valid = false;
+  }
   if (rows_.cols() != n) rows_.resize(0, n);
   cand_.clear();
   norm_.clear();
@@ -29,6 +42,59 @@ void RowCandidates::add(int b, Index row) {
   rows_.row(k) = (*blocks_)[b].rows->row(row);
   cand_.push_back({b, row});
   norm_.push_back(std::max(rows_.row(k).norm(), kRowNormFloor));
+}
+
+void RowCandidates::violations(size_t b, const Vector& z, double tol) {
+  const RowBlock& blk = (*blocks_)[b];
+  const Matrix& C = *blk.rows;
+  const Index m = blk.lo.size();
+  Reference& ref = reference_[b];
+  auto values = ref.values.head(m);
+  auto norms = ref.norms.head(m);
+  auto viol = row_violation_.head(m);
+  const auto side = [&blk](Index r, double value) {
+    return std::max(value - blk.hi[r], blk.lo[r] - value);
+  };
+  const auto evaluate_all = [&] {
+    values.noalias() = C * z;
+    ref.at = z;
+    ref.at_norm = z.norm();
+    for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
+  };
+  if (!ref.valid) {
+    norms.setZero();  // column by column (C is column-major)
+    for (Index j = 0; j < n_; ++j) norms += C.col(j).cwiseAbs2();
+    norms = norms.cwiseSqrt();
+    ref.valid = true;
+    return evaluate_all();
+  }
+  // |fl(C_r z) − C_r z| ≤ γ |C_r|₂ |z|₂ with γ = n·u/(1 − n·u); doubled here, and the computed
+  // norms inflated, for the roundoff of the norms and of |z − z₀|₂.
+  const double u = std::numeric_limits<double>::epsilon() / 2;
+  const double gamma = 2 * static_cast<double>(n_) * u;
+  const double reach = (z - ref.at).norm() + gamma * (ref.at_norm + z.norm());
+  // Segments [begin, end) of rows that z may violate (NaN counts as may).
+  segments_.clear();
+  Index covered = 0;
+  for (Index r = 0; r < m; ++r) {
+    const double bound = side(r, values[r]) + (1 + 1e-10) * norms[r] * reach;
+    if (bound <= tol) continue;
+    if (!segments_.empty() && r - segments_.back().second < kSegmentGap) {
+      covered += r + 1 - segments_.back().second;
+      segments_.back().second = r + 1;
+    } else {
+      segments_.push_back({r, r + 1});
+      ++covered;
+    }
+  }
+  if (static_cast<double>(covered) > kRecheckFraction * static_cast<double>(m))
+    return evaluate_all();
+  viol.setZero();
+  for (const auto& [r0, r1] : segments_) {
+    auto seg = segment_values_.segment(r0, r1 - r0);
+    seg.noalias() = C.middleRows(r0, r1 - r0) * z;
+    for (Index r = r0; r < r1; ++r) viol[r] = side(r, seg[r - r0]);
+  }
 }
 
 }  // namespace hygipo::qp_detail

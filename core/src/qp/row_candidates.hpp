@@ -15,6 +15,12 @@ namespace hygipo::qp_detail {
 constexpr double kRowNormFloor = 1e-300;
 /// Rows of candidate storage allocated at the first candidate (doubled when full).
 constexpr Index kInitialCandidateCapacity = 16;
+/// A full check evaluates all rows of a block (and moves its reference point there) when the
+/// segments of rows it cannot skip cover more than this fraction of them.
+constexpr double kRecheckFraction = 0.5;
+/// Rows to re-evaluate that are fewer than this many rows apart share a segment (8 doubles
+/// are one cache line of a column).
+constexpr Index kSegmentGap = 8;
 
 /// A constraint sign·(a·z) ≤ sign·bound: a row of a block (block ≥ 0) or the bound of
 /// variable `index` (block = −1); sign +1 for the upper side, −1 for the lower side.
@@ -27,6 +33,14 @@ struct Constraint {
 /// Rows checked at every iteration: the peaks of the runs of violated rows seen at full checks.
 /// A full check evaluates all rows (one matrix product per block); between full checks only
 /// the candidates are evaluated. Storage is kept across begin() calls.
+///
+/// A full check skips the rows that cannot be violated. Each block keeps the values v₀ = C z₀
+/// of its last complete evaluation and its row norms |C_r|₂ (both from this begin() on). By
+/// Cauchy–Schwarz, C_r z ≤ C_r z₀ + |C_r|₂ |z − z₀|₂ (and likewise below), so a row whose
+/// violation at z₀ plus |C_r|₂ (|z − z₀|₂ + roundoff of both evaluations) is within the
+/// tolerance is not violated at z. The other rows are evaluated by one pass over the block's
+/// contiguous segments of rows that hold them (one product each), or, when the segments cover
+/// more than kRecheckFraction of the rows, all rows by one product, which becomes the new z₀.
 class RowCandidates {
  public:
   /// Starts with no candidates for `blocks` (borrowed until the next begin()), n variables.
@@ -63,13 +77,10 @@ class RowCandidates {
       const RowBlock& blk = (*blocks_)[b];
       const Index m = blk.lo.size();
       if (m == 0) continue;
-      auto cz = row_values_.head(m);
-      cz.noalias() = (*blk.rows) * z;
       auto viol = row_violation_.head(m);
+      violations(b, z, tol);
       for (Index r = 0; r < m; ++r) {
-        viol[r] = excluded(static_cast<int>(b), r)
-                      ? 0.0
-                      : std::max(cz[r] - blk.hi[r], blk.lo[r] - cz[r]);
+        if (excluded(static_cast<int>(b), r)) viol[r] = 0.0;
         if (viol[r] > tol) clean = false;
       }
       const Index stride = blk.stride > 0 ? blk.stride : m;
@@ -90,7 +101,20 @@ class RowCandidates {
   }
 
  private:
+  /// A block's last complete evaluation: values v₀ = C z₀ at `at` = z₀, and its row norms.
+  struct Reference {
+    Vector values, at, norms;
+    double at_norm = 0;
+    bool valid = false;
+  };
   void add(int b, Index row);
+  /// Block b's row violations max(C_r z − hi_r, lo_r − C_r z) at z into row_violation_, with 0
+  /// for the rows that cannot exceed `tol` (not evaluated).
+  void violations(size_t b, const Vector& z, double tol);
+
+  std::vector<Reference> reference_;
+  Vector segment_values_;  // row values on the re-evaluated segments (indexed by row)
+  std::vector<std::pair<Index, Index>> segments_;
 
   const std::vector<RowBlock>* blocks_ = nullptr;
   Index n_ = 0;
@@ -99,7 +123,6 @@ class RowCandidates {
   RowMatrix rows_;  // the first |cand_| rows are the candidates; capacity grows by doubling
   std::vector<double> norm_;
   Vector values_;         // candidate row values
-  Vector row_values_;     // one block's row values at a full check
   Vector row_violation_;  // one block's violations at a full check
 };
 

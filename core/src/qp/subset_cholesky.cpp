@@ -38,6 +38,19 @@ void SubsetCholesky::assign_full(const Matrix& L_full) {
   L_.triangularView<Eigen::Lower>() = L_full.triangularView<Eigen::Lower>();
 }
 
+double SubsetCholesky::move_flops(const std::vector<char>& is_free_target,
+                                  const std::vector<Index>& target) const {
+  Index changes = 0;
+  for (Index i : free_) changes += !is_free_target[i];
+  for (Index i : target) changes += pos(i) < 0;
+  if (changes > std::max<Index>(kMinUpdateChanges, size() / kUpdateChangesDivisor)) {
+    const auto f = static_cast<double>(target.size());
+    return f * f * f / 3;
+  }
+  const auto f = static_cast<double>(std::max(size(), static_cast<Index>(target.size())));
+  return static_cast<double>(changes) * f * f;
+}
+
 bool SubsetCholesky::move_to(const std::vector<char>& is_free_target,
                              const std::vector<Index>& target) {
   leave_.clear();

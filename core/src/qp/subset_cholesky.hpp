@@ -34,6 +34,9 @@ class SubsetCholesky {
   /// indices change and by a fresh factorization otherwise. False if H_FF is not positive
   /// definite.
   bool move_to(const std::vector<char>& is_free_target, const std::vector<Index>& target);
+  /// Flops that move_to(is_free_target, target) would spend: |target|³/3 for a fresh
+  /// factorization, or about max(|F|, |target|)² per index that joins or leaves.
+  double move_flops(const std::vector<char>& is_free_target, const std::vector<Index>& target) const;
 
   Index size() const { return static_cast<Index>(free_.size()); }
   const std::vector<Index>& free() const { return free_; }
@@ -103,9 +106,10 @@ constexpr double kInverseResidualTol = 1e-8;
 /// H⁻¹ = L⁻ᵀL⁻¹ of the full factor, for range-space solves whose Gram matrix N H⁻¹ Nᵀ is then a
 /// gather of its entries (m³/3 for the factorization instead of n·m²/2 more for the product).
 /// Forming it costs 2n³/3 flops, about as much as 15 range-space Gram products at n = 1859 and
-/// |A| = 550, so it is formed only once the range-space products since begin() have cost as
-/// much (the rent-or-buy rule: never more than twice the cheaper of the two in hindsight), and
-/// kept for every later solve of the same factor (the trust-region loop's radii).
+/// |A| = 550, or 7 fresh factorizations of a 1300-variable H_FF, so it is formed only once the
+/// box-pass steps since begin() have cost that much more than they would have with it (the
+/// rent-or-buy rule: never more than twice the cheaper of the two in hindsight), and kept for
+/// every later solve of the same factor (the trust-region loop's radii).
 class InverseHessian {
  public:
   /// Forgets the inverse and the flops charged; L (borrowed) is the factor of H (borrowed) to
@@ -114,8 +118,8 @@ class InverseHessian {
   bool ready() const { return ready_; }
   /// Flops of forming H⁻¹ (dpotri).
   double cost() const;
-  /// Records flops spent on range-space Gram products that H⁻¹ would have saved; true when
-  /// they have reached `after` · cost(), i.e. the inverse should be formed now
+  /// Records flops that a box-pass step spent beyond what it would have cost with H⁻¹; true
+  /// when they have reached `after` · cost(), i.e. the inverse should be formed now
   /// (QpSettings::inverse_after), and it has not been tried before.
   bool charge(double flops, double after);
   /// Forms H⁻¹ (once per begin()); false, and not ready, if the factor is singular or H⁻¹ is
