@@ -87,6 +87,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
   RowCandidates& cand = ws.candidates;
   cand.begin(blocks, n);
   PdasContext ctx{*in.L, z_unconstrained, chol, *in.units, *in.inverse, ws.box_pass};
+  ws.box_pass.forget_row_columns();
   const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
   for (int round = 0; round < settings.max_block_rounds; ++round) {
     // The multipliers before this round's solve (0 for a row that has just joined).
@@ -115,6 +116,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     if (worst >= 0) {
       in_w[W[worst].block][W[worst].index] = 0;
       W.erase(W.begin() + worst);
+      ws.box_pass.drop_row_column(worst);
       for (Index j = worst; j + 1 < m_rows; ++j) {
         ws.E_rows.row(j) = ws.E_rows.row(j + 1);
         ws.e_rows[j] = ws.e_rows[j + 1];

@@ -16,6 +16,17 @@ void reserve(Matrix& m, Index rows, Index cols) {
 void reserve(Vector& v, Index n) {
   if (v.size() < n) v.resize(n);
 }
+/// Grows `m` to at least rows × cols keeping its entries (columns by doubling).
+void reserve_keeping(Matrix& m, Index rows, Index cols) {
+  if (m.rows() >= rows && m.cols() >= cols) return;
+  m.conservativeResize(std::max(rows, m.rows()), std::max(cols, 2 * m.cols()));
+}
+/// Shifts columns j+1 … cols−1 of m one to the left.
+void drop_column(Matrix& m, Index j, Index& cols) {
+  if (j >= cols) return;
+  for (Index c = j; c + 1 < cols; ++c) m.col(c) = m.col(c + 1);
+  --cols;
+}
 /// FNV-1a over the signs σ_i ∈ {−1, 0, 1}: equal active sets give equal fingerprints; distinct
 /// ones collide with probability ~2⁻⁶⁴ (a collision only ends the pass early, never changes a
 /// returned KKT point).
@@ -35,6 +46,11 @@ constexpr int kArmijoMaxReductions = 40;
 /// Upper bound of the ε of the ε-active set, as a fraction of the narrowest box width.
 constexpr double kActiveBandFraction = 1e-3;
 }  // namespace
+
+void BoxPassWorkspace::drop_row_column(Index j) {
+  drop_column(Ve, j, ve_cols);
+  drop_column(HiEt, j, hiet_cols);
+}
 
 QpFailure projected_newton(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                            Vector& z, std::vector<int>& active, const QpSettings& settings,
@@ -150,8 +166,6 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   fixed_idx.reserve(static_cast<size_t>(n));
   Vector& z_fixed = ctx.ws.z_fixed;
   BoxPassWorkspace& w = ctx.ws;
-  bool ve_ready = false;    // L⁻¹Eᵀ is computed on first use
-  bool hiet_ready = false;  // H⁻¹Eᵀ likewise
   const double pivot_tol = settings.box_pass_pivot_tol;
   auto singular = [pivot_tol](const auto& llt) {
     if (llt.info() != Eigen::Success) return true;
@@ -258,10 +272,11 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       if (through_inverse) {  // S gathered from H⁻¹ (lower triangle)
         ctx.used_inverse = true;
         const Matrix& Hi = ctx.inverse.matrix();
-        if (nw > 0 && !hiet_ready) {
-          reserve(w.HiEt, n, nw);
-          w.HiEt.topLeftCorner(n, nw).noalias() = Hi * E.transpose();
-          hiet_ready = true;
+        if (nw > w.hiet_cols) {  // the rows that joined since the columns were computed
+          const Index c0 = w.hiet_cols;
+          reserve_keeping(w.HiEt, n, nw);
+          w.HiEt.block(0, c0, n, nw - c0).noalias() = Hi * E.middleRows(c0, nw - c0).transpose();
+          w.hiet_cols = nw;
         }
         for (Index b = 0; b < na; ++b) {
           const double* column = Hi.data() + fixed_idx[b] * Hi.outerStride();
@@ -271,12 +286,13 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         if (nw > 0) S.bottomRightCorner(nw, nw).noalias() = E * w.HiEt.topLeftCorner(n, nw);
       } else {  // S = VᵀV with V = L⁻¹Nᵀ
         ctx.units.ensure(fixed_idx);
-        if (nw > 0 && !ve_ready) {
-          reserve(w.Ve, n, nw);
-          auto Ve = w.Ve.topLeftCorner(n, nw);
-          Ve = E.transpose();
+        if (nw > w.ve_cols) {
+          const Index c0 = w.ve_cols;
+          reserve_keeping(w.Ve, n, nw);
+          auto Ve = w.Ve.block(0, c0, n, nw - c0);
+          Ve = E.middleRows(c0, nw - c0).transpose();
           ctx.L_full.triangularView<Eigen::Lower>().solveInPlace(Ve);
-          ve_ready = true;
+          w.ve_cols = nw;
         }
         reserve(w.V, n, nm);
         auto V = w.V.topLeftCorner(n, nm);

@@ -21,6 +21,13 @@ struct BoxPassWorkspace {
   Matrix Ve;          ///< L⁻¹Eᵀ (n × nw)
   Matrix V, S, Z, Ef; ///< range-space V = L⁻¹Nᵀ, its Gram matrix; null-space Z and E_F
   Matrix HiEt;        ///< H⁻¹Eᵀ (n × nw), for range-space solves through H⁻¹
+  /// Leading columns of Ve and HiEt that hold the current rows of E. The block phase only
+  /// appends rows and erases them (drop_row_column), so the columns persist across its rounds;
+  /// a call computes the missing ones.
+  Index ve_cols = 0, hiet_cols = 0;
+  void forget_row_columns() { ve_cols = hiet_cols = 0; }
+  /// Row j of E was erased (the rows after it move up by one).
+  void drop_row_column(Index j);
   Vector rhs, lambda, shift, r2, schur_rhs;
   std::vector<int> next;
   /// Fingerprints of the active sets already tried in this call (cycle detection).

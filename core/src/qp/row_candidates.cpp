@@ -24,7 +24,7 @@ void RowCandidates::begin(const std::vector<RowBlock>& blocks, Index n) {
     if (ref.values.size() < m) ref.values.resize(m);
     if (ref.norms.size() < m) ref.norms.resize(m);
     if (ref.at.size() != n) ref.at.resize(n);
-    ref.valid = false;
+    ref.valid = ref.has_norms = false;
   }
   if (rows_.cols() != n) rows_.resize(0, n);
   cand_.clear();
@@ -62,11 +62,14 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
     for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
   };
   if (!ref.valid) {
-    norms.setZero();  // column by column (C is column-major)
-    for (Index j = 0; j < n_; ++j) norms += C.col(j).cwiseAbs2();
-    norms = norms.cwiseSqrt();
     ref.valid = true;
     return evaluate_all();
+  }
+  if (!ref.has_norms) {  // at the second check (a solve with one check never needs them)
+    norms.setZero();     // column by column (C is column-major)
+    for (Index j = 0; j < n_; ++j) norms += C.col(j).cwiseAbs2();
+    norms = norms.cwiseSqrt();
+    ref.has_norms = true;
   }
   // |fl(C_r z) − C_r z| ≤ γ |C_r|₂ |z|₂ with γ = n·u/(1 − n·u); doubled here, and the computed
   // norms inflated, for the roundoff of the norms and of |z − z₀|₂.

@@ -105,7 +105,7 @@ class RowCandidates {
   struct Reference {
     Vector values, at, norms;
     double at_norm = 0;
-    bool valid = false;
+    bool valid = false, has_norms = false;
   };
   void add(int b, Index row);
   /// Block b's row violations max(C_r z − hi_r, lo_r − C_r z) at z into row_violation_, with 0
