@@ -450,8 +450,9 @@ TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {
 }
 
 // A full row check that skips rows by its Cauchy–Schwarz bound (row_candidates.hpp) must find
-// every violated peak that a complete evaluation finds, along a path of small and large steps
-// (skipped rows, re-evaluated segments and whole-block refreshes all occur).
+// every violated peak that a complete evaluation finds, and the same largest violation, along a
+// path of small and large steps (skipped rows, re-evaluated segments and whole-block refreshes
+// all occur).
 TEST(QpRows, FullChecksThatSkipRowsFindEveryPeakACompleteEvaluationFinds) {
   using qp_detail::Constraint;
   using qp_detail::RowCandidates;
@@ -483,6 +484,12 @@ TEST(QpRows, FullChecksThatSkipRowsFindEveryPeakACompleteEvaluationFinds) {
     ASSERT_EQ(clean, complete.full_check(z, tol, none)) << "check " << k;
     ++checks;
     violated_checks += !clean;
+    double largest = 0;  // max(0, largest violation), every row evaluated
+    for (const RowBlock& blk : blocks) {
+      const Vector cz = *blk.rows * z;
+      largest = std::max({largest, (cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()});
+    }
+    EXPECT_NEAR(skipping.max_violation(z), largest, 1e-12) << "check " << k;
     for (int b = 0; b < 2; ++b)
       for (Index r = 0; r < m; ++r) {
         const auto only_r = [b, r](int bb, Index rr) { return bb != b || rr != r; };

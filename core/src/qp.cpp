@@ -238,7 +238,8 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
       ++res.active_bounds;
     }
   res.z = z;
-  fill_objective_and_violations(H, g, lb, ub, blocks, res, block_workspace.objective);
+  fill_objective_and_violations(H, g, lb, ub, exact_workspace.candidates, res,
+                                block_workspace.objective);
   remember(warm, res, lb, ub);
 }
 

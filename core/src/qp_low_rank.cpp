@@ -74,7 +74,7 @@ struct LowRankQpSolver::Impl {
   // Free-space Newton solves (|F| ≤ m/2): U = A_F D_F^{-1/2}, M = I + UᵀU, V, M⁻¹Vᵀ.
   Matrix U_store, M_store, V_store, W_store;
   Vector f_buf, f_buf2;
-  Vector nu_trial, kappa_trial, kappa_delta, z_prev, row_values;
+  Vector nu_trial, kappa_trial, kappa_delta, z_prev;
   std::vector<Index> added, removed, all_free;
   Index row_capacity = 0, buffers_m = -1;  ///< what reserve_rows sized the buffers for
   double trial_box_part = 0;
@@ -391,7 +391,6 @@ struct LowRankQpSolver::Impl {
         if (!(sigma * kappa[r] <= eps && sigma * grad[m + r] <= 0)) moving.push_back(r);
       }
       const auto wm = static_cast<Index>(moving.size());
-      const Index q = m + wm;
       free_idx.clear();
       for (Index j = 0; j < n; ++j) {
         is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
@@ -582,16 +581,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
   for (const Vector& y : out.row_duals) out.active_rows += static_cast<int>((y.array() != 0).count());
   out.objective = 0.5 * (d.array() * s.z.array().square()).sum() + 0.5 * s.Az.squaredNorm() +
                   s.g->dot(s.z);
-  for (const RowBlock& blk : blocks) {
-    if (blk.lo.size() == 0) continue;
-    if (s.row_values.size() < blk.lo.size()) s.row_values.resize(blk.lo.size());
-    auto cz = s.row_values.head(blk.lo.size());
-    cz.noalias() = (*blk.rows) * s.z;
-    out.max_row_violation = std::max(
-        out.max_row_violation,
-        std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
-  }
-  out.max_row_violation = std::max(0.0, out.max_row_violation);
+  out.max_row_violation = s.candidates.max_violation(s.z);
   out.row_checks = row_checks;
 }
 

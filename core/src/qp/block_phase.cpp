@@ -6,21 +6,13 @@
 namespace hygipo::qp_detail {
 
 void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
-                                   const Vector& ub, const std::vector<RowBlock>& blocks,
-                                   QpResult& res, ObjectiveWorkspace& ws) {
+                                   const Vector& ub, RowCandidates& rows, QpResult& res,
+                                   ObjectiveWorkspace& ws) {
   const Vector& z = res.z;
   ws.hz.noalias() = H * z;
   res.objective = 0.5 * z.dot(ws.hz) + g.dot(z);
   res.max_box_violation = std::max(0.0, std::max((z - ub).maxCoeff(), (lb - z).maxCoeff()));
-  res.max_row_violation = 0;
-  for (const auto& blk : blocks) {
-    if (blk.lo.size() == 0) continue;
-    if (ws.row_values.size() < blk.lo.size()) ws.row_values.resize(blk.lo.size());
-    auto cz = ws.row_values.head(blk.lo.size());
-    cz.noalias() = (*blk.rows) * z;
-    res.max_row_violation = std::max(
-        res.max_row_violation, std::max((cz - blk.hi).maxCoeff(), (blk.lo - cz).maxCoeff()));
-  }
+  res.max_row_violation = rows.max_violation(z);
 }
 
 void remember(WarmStart& warm, const QpResult& res, const Vector& lb, const Vector& ub) {
@@ -168,7 +160,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     for (size_t j = 0; j < W.size(); ++j)
       res.row_duals[W[j].block][W[j].index] = W[j].sign * ws.y_rows[static_cast<Index>(j)];
     res.active_rows = static_cast<int>(W.size());
-    fill_objective_and_violations(H, g, lb, ub, blocks, res, ws.objective);
+    fill_objective_and_violations(H, g, lb, ub, cand, res, ws.objective);
     return QpFailure::None;
   }
   return QpFailure::BlockRoundLimit;

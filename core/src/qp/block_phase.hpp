@@ -34,8 +34,7 @@ struct WarmStart {
 
 /// Storage for fill_objective_and_violations.
 struct ObjectiveWorkspace {
-  Vector hz;          // Hz
-  Vector row_values;  // one block's C z
+  Vector hz;  // Hz
 };
 
 /// Records res (a solved problem with box [lb, ub]) as the next solve's warm start.
@@ -80,9 +79,10 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
                       const QpSettings& settings, SubsetCholesky& chol,
                       BlockPhaseWorkspace& ws, BlockState& last, QpResult& res);
 
-/// Fills the objective and the residual violations of a finished solve.
+/// Fills the objective and the residual violations of a finished solve; `rows` (begun on the
+/// solve's blocks) evaluates the rows that its full checks cannot clear.
 void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
-                                   const Vector& ub, const std::vector<RowBlock>& blocks,
-                                   QpResult& res, ObjectiveWorkspace& ws);
+                                   const Vector& ub, RowCandidates& rows, QpResult& res,
+                                   ObjectiveWorkspace& ws);
 
 }  // namespace hygipo::qp_detail

@@ -44,6 +44,17 @@ void RowCandidates::add(int b, Index row) {
   norm_.push_back(std::max(rows_.row(k).norm(), kRowNormFloor));
 }
 
+double RowCandidates::max_violation(const Vector& z) {
+  double worst = 0;
+  for (size_t b = 0; b < blocks_->size(); ++b) {
+    const Index m = (*blocks_)[b].lo.size();
+    if (m == 0) continue;
+    violations(b, z, 0.0);
+    worst = std::max(worst, row_violation_.head(m).maxCoeff());
+  }
+  return worst;
+}
+
 void RowCandidates::violations(size_t b, const Vector& z, double tol) {
   const RowBlock& blk = (*blocks_)[b];
   const Matrix& C = *blk.rows;

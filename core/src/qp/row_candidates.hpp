@@ -68,6 +68,10 @@ class RowCandidates {
     return found;
   }
 
+  /// max(0, max_r max(C_r z − hi_r, lo_r − C_r z)) over all rows of all blocks, evaluating only
+  /// the rows that the full checks' bound cannot place at or below 0.
+  double max_violation(const Vector& z);
+
   /// Evaluates every row at z; the peak of each run of violated (not excluded) rows becomes a
   /// candidate. True when no such row is violated.
   template <class Excluded>
