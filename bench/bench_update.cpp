@@ -2,13 +2,16 @@
 // parameters, state constraints on) and of its phases. Run: build/hygipo_bench
 #include <benchmark/benchmark.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <memory>
 #include <string>
 
 #include "hygipo/blas.hpp"
 #include "hygipo/quadcopter/benchmark.hpp"
+#include "hygipo/rng.hpp"
 
 namespace {
 using namespace hygipo;
@@ -95,23 +98,59 @@ struct PhaseTotals {
   }
 };
 
-void run_update_benchmark(benchmark::State& state, const Fixture& f, const double* start_radius) {
-  const int threads = f.config.learner.threads;
+/// How the timed updates get their learner: a new one each (its workspace allocated and first
+/// touched inside the update, as in a run's first update), or one learner made before the
+/// loop and reused with its trust radius restored (its workspace warm, as in every later
+/// update of a run). The reused learner must give the new learner's θ bit for bit.
+enum class LearnerUse { Fresh, Reused };
+
+void run_update_benchmark(benchmark::State& state, const Fixture& f, const double* start_radius,
+                          LearnerUse use = LearnerUse::Fresh) {
   PhaseTotals phases;
-  double rollout = 0;
-  for (auto _ : state) {
-    Learner learner(problem_of(f), 4);
-    if (start_radius) learner.trust_region().restore(*start_radius);
-    Vector theta = f.theta;
-    auto t0 = std::chrono::steady_clock::now();
-    std::vector<Trajectory> batch(4);
-#pragma omp parallel for num_threads(threads)
+  double rollout = 0;  // the batch's rollouts, one after another (not part of the update)
+  std::vector<Trajectory> batch(4);
+  auto roll_out = [&] {
+    const auto t0 = std::chrono::steady_clock::now();
     for (int i = 0; i < 4; ++i)
-      batch[i] = f.bench.real->rollout(*f.bench.policy, theta, f.bench.task.initial_state,
+      batch[i] = f.bench.real->rollout(*f.bench.policy, f.theta, f.bench.task.initial_state,
                                        f.batch[i].reference, f.bench.task.horizon);
     rollout += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    phases.add(state, learner.update(batch, theta));
+  };
+  std::unique_ptr<Learner> reused;
+  double radius0 = 0;
+  Vector theta_fresh;
+  if (use == LearnerUse::Reused) {
+    reused = std::make_unique<Learner>(problem_of(f), 4);
+    if (start_radius) reused->trust_region().restore(*start_radius);
+    radius0 = reused->trust_region().radius();
+    // The reference step, from a new learner, and one untimed update to warm the workspace.
+    Learner fresh(problem_of(f), 4);
+    if (start_radius) fresh.trust_region().restore(*start_radius);
+    roll_out();
+    theta_fresh = f.theta;
+    fresh.update(batch, theta_fresh);
+    Vector theta = f.theta;
+    reused->update(batch, theta);
+    rollout = 0;
+  }
+  for (auto _ : state) {
+    std::unique_ptr<Learner> made;
+    Learner* learner = reused.get();
+    if (learner) {
+      learner->trust_region().restore(radius0);
+    } else {
+      made = std::make_unique<Learner>(problem_of(f), 4);
+      if (start_radius) made->trust_region().restore(*start_radius);
+      learner = made.get();
+    }
+    Vector theta = f.theta;
+    roll_out();
+    phases.add(state, learner->update(batch, theta));
     benchmark::DoNotOptimize(theta.data());
+    if (reused && theta != theta_fresh) {
+      state.SkipWithError("the reused learner's step differs from a new learner's");
+      break;
+    }
   }
   state.counters["rollout_s"] = rollout / static_cast<double>(state.iterations());
   phases.report(state);
@@ -129,6 +168,26 @@ void BM_FullUpdateConstrained(benchmark::State& state) {
   state.counters["update"] = f.update;
 }
 BENCHMARK(BM_FullUpdateConstrained)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MinTime(3);
+
+/// The two fixtures with one learner reused across the timed updates (LearnerUse::Reused):
+/// the update of a run after its first, whose workspace is allocated and warm; one run gives
+/// the ratio against the new-learner times above.
+void BM_FullUpdateReusedLearner(benchmark::State& state) {
+  const Fixture f(static_cast<int>(state.range(0)));
+  run_update_benchmark(state, f, nullptr, LearnerUse::Reused);
+}
+BENCHMARK(BM_FullUpdateReusedLearner)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
+void BM_FullUpdateConstrainedReusedLearner(benchmark::State& state) {
+  const ConstrainedFixture f(static_cast<int>(state.range(0)));
+  run_update_benchmark(state, f, &f.start_radius, LearnerUse::Reused);
+  state.counters["update"] = f.update;
+}
+BENCHMARK(BM_FullUpdateConstrainedReusedLearner)
     ->Arg(1)
     ->Arg(2)
     ->Unit(benchmark::kMillisecond)
@@ -159,6 +218,50 @@ void BM_LiftedRecursion(benchmark::State& state) {
   state.counters["recursion_s"] = recursion / it;
 }
 BENCHMARK(BM_LiftedRecursion)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
+
+/// The dense form's two k × k kernels alone at the paper's size, as floors for the update's
+/// QP build and setup: H = AᵀA over the batch's 4 · 400 · 3 = 4800 cost rows (syrk_lower_add,
+/// k = 1859, `gflops` = k²·rows / time) and the Cholesky factor of that H (plus I), with 1 and
+/// 2 threads. Random entries: the flop count does not depend on them.
+void BM_CostHessianSyrk(benchmark::State& state) {
+  use_single_threaded_blas();
+  const int threads = static_cast<int>(state.range(0));
+  const Index rows = 4800, k = 1859;
+  Rng rng(0, 7);
+  const Matrix A = Matrix::NullaryExpr(rows, k, [&] { return rng.uniform(-1.0, 1.0); });
+  Matrix H(k, k);
+  for (auto _ : state) {
+    H.setZero();
+    syrk_lower_add(A, 1.0, H, threads);
+    benchmark::DoNotOptimize(H.data());
+  }
+  state.counters["gflops"] = benchmark::Counter(
+      static_cast<double>(k) * static_cast<double>(k) * static_cast<double>(rows) / 1e9 *
+          static_cast<double>(state.iterations()),
+      benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_CostHessianSyrk)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
+void BM_HessianCholesky(benchmark::State& state) {
+  use_single_threaded_blas();
+  const int threads = static_cast<int>(state.range(0));
+  const Index rows = 4800, k = 1859;
+  Rng rng(0, 7);
+  const Matrix A = Matrix::NullaryExpr(rows, k, [&] { return rng.uniform(-1.0, 1.0); });
+  Matrix H0 = Matrix::Identity(k, k);
+  syrk_lower_add(A, 1.0, H0, threads);
+  Matrix H(k, k);
+  for (auto _ : state) {
+    state.PauseTiming();
+    H = H0;
+    state.ResumeTiming();
+    if (!cholesky_lower_in_place(H.data(), k, H.outerStride(), threads)) {
+      state.SkipWithError("not positive definite");
+      break;
+    }
+    benchmark::DoNotOptimize(H.data());
+  }
+}
+BENCHMARK(BM_HessianCholesky)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
 
 /// The same two fixtures with `learner.hessian_precision` "single" (the float32 cost Hessian),
 /// so that one run gives the ratio against the double ones above. The constrained fixture's
@@ -193,6 +296,10 @@ void reset_peak_memory() { std::ofstream("/proc/self/clear_refs") << "5"; }
 
 /// learner.qp_form of the scaling cases (`--qp-form=auto|dense|low_rank`).
 std::string g_scaling_qp_form = "auto";
+/// `--reused-learner`: the scaling cases time an update of a learner that has made one update
+/// of the same batch before (its workspace allocated and warm, LearnerUse::Reused), and check
+/// that it takes the new learner's step.
+bool g_scaling_reused_learner = false;
 
 /// Cost growth (issue 13 #4): one update of the first-update fixture with hidden layers
 /// {h, h}, batch b and horizon N (args h, b, N), 2 threads; `peak_GB` is the process's peak
@@ -216,13 +323,25 @@ void BM_ScalingUpdate(benchmark::State& state) {
                                         bench.waypoints->sample(wrng), bench.task.horizon));
   PhaseTotals phases;
   bool low_rank = false;
+  const UpdateProblem problem{bench.nominal, bench.policy, bench.task, config.learner, {}};
   for (auto _ : state) {
-    Learner learner(UpdateProblem{bench.nominal, bench.policy, bench.task, config.learner, {}}, b);
+    if (g_scaling_reused_learner) state.PauseTiming();
+    Learner learner(problem, b);
+    Vector theta_first;
+    if (g_scaling_reused_learner) {
+      const double radius0 = learner.trust_region().radius();
+      theta_first = theta0;
+      learner.update(batch, theta_first);
+      learner.trust_region().restore(radius0);
+      state.ResumeTiming();
+    }
     Vector theta = theta0;
     const UpdateSummary summary = learner.update(batch, theta);
     low_rank = summary.low_rank_qp;
     phases.add(state, summary);
     benchmark::DoNotOptimize(theta.data());
+    if (g_scaling_reused_learner && theta != theta_first)
+      state.SkipWithError("the reused learner's step differs from its first");
   }
   phases.report(state);
   state.counters["params"] = bench.policy->num_params();
@@ -241,6 +360,8 @@ int main(int argc, char** argv) {
     const std::string arg = argv[i];
     if (arg == "--scaling") {
       scaling = true;
+    } else if (arg == "--reused-learner") {
+      g_scaling_reused_learner = true;
     } else if (arg.rfind("--qp-form=", 0) == 0) {
       g_scaling_qp_form = arg.substr(10);
       if (g_scaling_qp_form != "auto" && g_scaling_qp_form != "dense" && g_scaling_qp_form != "low_rank") {
