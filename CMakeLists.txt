@@ -52,6 +52,7 @@ add_library(hygipo_core
   core/src/task.cpp core/src/model_system.cpp core/src/linear_model.cpp core/src/mlp_policy.cpp
   core/src/lifted.cpp core/src/qp.cpp core/src/qp_low_rank.cpp core/src/qp/subset_cholesky.cpp core/src/qp/row_candidates.cpp
   core/src/qp/box_pass.cpp core/src/qp/dual_active_set.cpp core/src/qp/block_phase.cpp
+  core/src/qp/nonnegative_qp.cpp
   core/src/blas.cpp core/src/learner.cpp core/src/residual_correction.cpp
   core/src/trust_region.cpp core/src/summary.cpp core/src/update_stages.cpp
   core/src/settings_fields.cpp core/src/experiment.cpp)

@@ -14,6 +14,7 @@
 #include "hygipo/qp.hpp"
 #include "hygipo/qp_low_rank.hpp"
 #include "hygipo/rng.hpp"
+#include "qp/nonnegative_qp.hpp"
 #include "qp/row_candidates.hpp"
 
 namespace {
@@ -380,9 +381,7 @@ TEST_P(QpLowRank, SolutionSatisfiesKktAndMatchesDenseAndProxQp) {
   const auto [seed, damping] = GetParam();
   const double bounds[3] = {5.0, 1.0, 0.3};
   // Damping as a fraction of mean(diag VᵀV): the learner's default ε = 1 and two smaller ones.
-  // With ε = 0.01 the seeds with very tight rows (more active rows than free variables) need
-  // more dual Newton iterations than the per-round limit (docs/algorithm.md, "Low-rank form").
-  if (damping < 0.1 && seed % 3 == 2) GTEST_SKIP() << "outside the low-rank form's tested range";
+  // The seeds with very tight rows (seed % 3 == 2) have more active rows than free variables.
   const RandomQp p = make_problem(static_cast<std::uint64_t>(100 + seed), 80, 6, 60,
                                   bounds[seed % 3], seed % 3 == 1, damping);
   const Vector d = Vector::Constant(p.H.rows(), p.damping);
@@ -453,6 +452,63 @@ TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {
 // every violated peak that a complete evaluation finds, and the same largest violation, along a
 // path of small and large steps (skipped rows, re-evaluated segments and whole-block refreshes
 // all occur).
+// The low-rank form's κ step (qp_detail::NonnegativeQp): min ½yᵀQy − cᵀy over y ≥ 0 on small
+// problems, against the KKT conditions and the best of all 2^p sets of free variables.
+TEST(NonnegativeQp, ReturnsTheKktPointThatEnumeratingEveryFreeSetFinds) {
+  qp_detail::NonnegativeQp solver;
+  int cases = 0, with_zeros = 0;
+  for (std::uint64_t seed = 0; seed < 40; ++seed) {
+    Rng rng(seed, 11);
+    const Index p = 1 + static_cast<Index>(seed % 8);
+    // Half the cases have nearly parallel rows (the neighbouring constraint rows of the update).
+    Matrix B(p, p);
+    for (Index i = 0; i < B.size(); ++i) B.data()[i] = rng.uniform(-1, 1);
+    if (seed % 2 == 1 && p > 1)
+      for (Index i = 1; i < p; ++i) B.col(i) = B.col(0) + 1e-3 * B.col(i);
+    Matrix Q = B.transpose() * B;
+    Q.diagonal().array() += 1e-8 * (1 + Q.diagonal().maxCoeff());
+    Vector c(p), y(p);
+    for (Index i = 0; i < p; ++i) c[i] = rng.uniform(-1, 1), y[i] = std::max(0.0, rng.uniform(-1, 1));
+    const auto objective = [&](const Vector& v) { return 0.5 * v.dot(Q * v) - c.dot(v); };
+    const double start = objective(y);
+    const Matrix Q_lower = Q.triangularView<Eigen::Lower>();  // solve() reads the lower triangle
+    ASSERT_TRUE(solver.solve(Q_lower, c, y)) << "seed " << seed;
+    ++cases;
+    EXPECT_LE(objective(y), start + 1e-14);
+    const Vector gradient = Q * y - c;
+    const double tol = 1e-9 * (1 + c.lpNorm<Eigen::Infinity>()) * (1 + Q.norm());
+    for (Index r = 0; r < p; ++r) {
+      EXPECT_GE(y[r], 0.0);
+      if (y[r] > 0) EXPECT_NEAR(gradient[r], 0.0, tol) << "seed " << seed << " r " << r;
+      else EXPECT_GE(gradient[r], -tol) << "seed " << seed << " r " << r;
+      with_zeros += y[r] == 0;
+    }
+    // Brute force: the minimiser over each free set, kept when feasible.
+    double best = 0;  // y = 0
+    for (unsigned mask = 1; mask < (1u << p); ++mask) {
+      std::vector<Index> free;
+      for (Index r = 0; r < p; ++r)
+        if (mask & (1u << r)) free.push_back(r);
+      const auto f = static_cast<Index>(free.size());
+      Matrix Qf(f, f);
+      Vector cf(f);
+      for (Index i = 0; i < f; ++i) {
+        cf[i] = c[free[i]];
+        for (Index j = 0; j < f; ++j) Qf(i, j) = Q(free[i], free[j]);
+      }
+      const Vector yf = Qf.ldlt().solve(cf);
+      if ((yf.array() < 0).any()) continue;
+      Vector v = Vector::Zero(p);
+      for (Index i = 0; i < f; ++i) v[free[i]] = yf[i];
+      best = std::min(best, objective(v));
+    }
+    EXPECT_NEAR(objective(y), best, 1e-9 * (1 + std::abs(best))) << "seed " << seed;
+    EXPECT_LE(solver.steps(), 3 * p + 10);
+  }
+  EXPECT_EQ(cases, 40);
+  EXPECT_GT(with_zeros, 10);  // the bounds matter in many of the cases
+}
+
 TEST(QpRows, FullChecksThatSkipRowsFindEveryPeakACompleteEvaluationFinds) {
   using qp_detail::Constraint;
   using qp_detail::RowCandidates;

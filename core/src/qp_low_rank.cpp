@@ -9,11 +9,13 @@
 
 #include "hygipo/blas.hpp"
 #include "parallel.hpp"
+#include "qp/nonnegative_qp.hpp"
 #include "qp/row_candidates.hpp"
 
 namespace hygipo {
 
 using qp_detail::Constraint;
+using qp_detail::NonnegativeQp;
 using qp_detail::RowCandidates;
 
 namespace {
@@ -35,8 +37,6 @@ constexpr double kPhiRoundoff = 1e-13;
 constexpr double kRowBlockShift = 1e-10;
 /// Violated rows added to the working set per round (the most violated first).
 constexpr int kRowsPerRound = 8;
-/// A row's multiplier counts as at 0 (held there) within this fraction of max(1, |κ|∞).
-constexpr double kActiveFraction = 1e-3;
 /// Working rows are met to this fraction of row_violation_tol (the δ shift of the κ block
 /// makes the last digits converge only linearly).
 constexpr double kRowAccuracy = 1e-2;
@@ -80,8 +80,11 @@ struct LowRankQpSolver::Impl {
   double trial_box_part = 0;
   bool carried = false;  ///< s_trial, z_trial hold the accepted point of the last iteration
   std::vector<Index> moved, free_idx;
-  std::vector<Index> moving;  ///< working rows whose κ takes the Newton step
   RowCandidates candidates;
+  // The κ step: the Newton model's maximiser over σκ ≥ 0, a |W|-variable QP in y = σ(κ + Δκ).
+  NonnegativeQp sign_qp;
+  Matrix kappa_schur, kappa_qp;  ///< S = L_S L_Sᵀ of the κ block, and diag(σ) S diag(σ)
+  Vector kappa_rhs, qp_c, qp_y;
 
   Index w() const { return static_cast<Index>(working.size()); }
   auto kap() { return kappa.head(w()); }
@@ -107,6 +110,12 @@ struct LowRankQpSolver::Impl {
       f_buf2.resize(f_cap);
     }
     V_store.resize(cap, f_cap);
+    kappa_schur.resize(cap, cap);
+    kappa_qp.resize(cap, cap);
+    kappa_rhs.resize(cap);
+    qp_c.resize(cap);
+    qp_y.resize(cap);
+    sign_qp.reserve(cap);
     W_store.resize(f_cap, cap);
     if (buffers_m != m) gather.resize(kGatherColumns, m);
     row_capacity = cap;
@@ -200,70 +209,109 @@ struct LowRankQpSolver::Impl {
   }
 
   /// δ of the κ block: kRowBlockShift · max(1, largest diagonal entry of C_F D_F⁻¹ C_Fᵀ).
-  double row_block_shift(Index wm) const {
+  double row_block_shift() const {
     double largest = 1.0;
-    for (Index c = 0; c < wm; ++c) {
+    for (Index r = 0; r < w(); ++r) {
       double v = 0;
-      for (Index j : free_idx) {
-        const double cj = Cw(moving[static_cast<size_t>(c)], j);
-        v += cj * cj * inv_d[j];
-      }
+      for (Index j : free_idx) v += Cw(r, j) * Cw(r, j) * inv_d[j];
       largest = std::max(largest, v);
     }
     return kRowBlockShift * largest;
   }
 
-  /// The Newton step Δ = K⁻¹ (∇_ν φ, ∇_κ φ of the moving rows) into step.head(m + wm), with
-  /// K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ, E = [A; C_moving], factored in the rows' space
-  /// ((m + wm)², A_F D_F⁻¹ A_Fᵀ kept up to date by update_gram).
-  QpFailure newton_step_row_space(Index wm) {
-    const Index q = m + wm;
+  /// The κ part of the Newton step. With ν eliminated, the Newton model of φ in Δκ is
+  /// bᵀΔκ − ½ΔκᵀSΔκ (S the κ block's Schur complement, lower triangle read; b the reduced
+  /// right-hand side). Δκ is its maximiser subject to σ_r(κ_r + Δκ_r) ≥ 0, so that a working
+  /// row whose multiplier the model would push through 0 is held at 0 by the model itself
+  /// (the rows' signs decided jointly, as an active-set method decides them). In
+  /// y = σ(κ + Δκ): min ½yᵀ(ΣSΣ)y − (Σ(b + Sκ))ᵀy over y ≥ 0, started from y = σκ.
+  bool constrained_kappa_step(const Eigen::Ref<const Matrix>& S, const Eigen::Ref<const Vector>& b,
+                              Eigen::Ref<Vector> dkappa) {
+    const Index wn = w();
+    auto Q = kappa_qp.topLeftCorner(wn, wn);
+    auto c = qp_c.head(wn);
+    auto y = qp_y.head(wn);
+    for (Index i = 0; i < wn; ++i) {
+      const double si = working[static_cast<size_t>(i)].c.sign;
+      double reduced = b[i];
+      for (Index j = 0; j < wn; ++j) {
+        const double sij = i >= j ? S(i, j) : S(j, i);
+        reduced += sij * kappa[j];
+        if (j <= i) Q(i, j) = si * working[static_cast<size_t>(j)].c.sign * sij;
+      }
+      c[i] = si * reduced;
+      y[i] = std::max(0.0, si * kappa[i]);
+    }
+    if (!sign_qp.solve(Q, c, y)) return false;
+    for (Index i = 0; i < wn; ++i) dkappa[i] = working[static_cast<size_t>(i)].c.sign * y[i] - kappa[i];
+    return true;
+  }
+
+  /// The Newton step into step.head(m + |W|) with K = diag(I, δI) + E_F D_F⁻¹ E_Fᵀ,
+  /// E = [A; C_W], factored in the rows' space ((m + |W|)², A_F D_F⁻¹ A_Fᵀ kept up to date by
+  /// update_gram). K = [L 0; Yᵀ L_S] (block Cholesky), so with u = L⁻¹b_ν the κ block's reduced
+  /// model has S = L_S L_Sᵀ and right-hand side b_κ − Yᵀu; Δκ maximizes it over σ(κ + Δκ) ≥ 0
+  /// and Δν = L⁻ᵀ(u − YΔκ), the model's maximiser in ν for that Δκ.
+  QpFailure newton_step_row_space() {
+    const Index wn = w(), q = m + wn;
     update_gram();
     auto K = K_store.topLeftCorner(q, q);
     K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
     K.topLeftCorner(m, m).diagonal().array() += 1.0;
-    if (wm > 0) {
+    if (wn > 0) {
       const auto nf = static_cast<Index>(free_idx.size());
-      if (CwT_store.rows() < nf || CwT_store.cols() < wm)
-        CwT_store.resize(std::max(CwT_store.rows(), nf), std::max(CwT_store.cols(), wm));
-      auto CwT_scaled = CwT_store.topLeftCorner(nf, wm);  // C_moving,F D_F⁻¹, transposed
-      for (Index c = 0; c < wm; ++c)
+      if (CwT_store.rows() < nf || CwT_store.cols() < wn)
+        CwT_store.resize(std::max(CwT_store.rows(), nf), std::max(CwT_store.cols(), wn));
+      auto CwT_scaled = CwT_store.topLeftCorner(nf, wn);  // C_W,F D_F⁻¹, transposed
+      for (Index c = 0; c < wn; ++c)
         for (Index i = 0; i < nf; ++i) {
           const Index j = free_idx[static_cast<size_t>(i)];
-          CwT_scaled(i, c) = Cw(moving[static_cast<size_t>(c)], j) * inv_d[j];
+          CwT_scaled(i, c) = Cw(c, j) * inv_d[j];
         }
-      auto A_CwT = A_CwT_store.leftCols(wm);
+      auto A_CwT = A_CwT_store.leftCols(wn);
       A_CwT.setZero();
       for (Index i = 0; i < nf; ++i)
         A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
-      K.bottomLeftCorner(wm, m) = A_CwT.transpose();
-      for (Index c = 0; c < wm; ++c)
+      K.bottomLeftCorner(wn, m) = A_CwT.transpose();
+      for (Index c = 0; c < wn; ++c)
         for (Index c2 = 0; c2 <= c; ++c2) {
           double v = 0;
-          for (Index i = 0; i < nf; ++i)
-            v += Cw(moving[static_cast<size_t>(c)], free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
+          for (Index i = 0; i < nf; ++i) v += Cw(c, free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
           K(m + c, m + c2) = v;
         }
-      K.bottomRightCorner(wm, wm).diagonal().array() += row_block_shift(wm);
+      K.bottomRightCorner(wn, wn).diagonal().array() += row_block_shift();
     }
     if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride(), threads))
       return QpFailure::ReducedNotPositiveDefinite;
-    auto dy = step.head(q);
-    dy.head(m) = grad.head(m);
-    for (Index c = 0; c < wm; ++c) dy[m + c] = grad[m + moving[static_cast<size_t>(c)]];
-    K.triangularView<Eigen::Lower>().solveInPlace(dy);
-    K.triangularView<Eigen::Lower>().transpose().solveInPlace(dy);
-    return dy.allFinite() ? QpFailure::None : QpFailure::NonFiniteIterate;
+    const auto L = K.topLeftCorner(m, m).triangularView<Eigen::Lower>();
+    auto u = step.head(m);
+    u = grad.head(m);
+    L.solveInPlace(u);
+    if (wn > 0) {
+      const auto Yt = K.bottomLeftCorner(wn, m);
+      auto b = kappa_rhs.head(wn);
+      b = grad.segment(m, wn);
+      b.noalias() -= Yt * u;
+      const auto Ls = K.bottomRightCorner(wn, wn);
+      auto S = kappa_schur.topLeftCorner(wn, wn);
+      for (Index i = 0; i < wn; ++i)
+        for (Index j = 0; j <= i; ++j) S(i, j) = Ls.row(i).head(j + 1).dot(Ls.row(j).head(j + 1));
+      auto dkappa = step.segment(m, wn);
+      if (!constrained_kappa_step(S, b, dkappa)) return QpFailure::ReducedNotPositiveDefinite;
+      u.noalias() -= Yt.transpose() * dkappa;
+    }
+    L.transpose().solveInPlace(u);
+    return step.head(q).allFinite() ? QpFailure::None : QpFailure::NonFiniteIterate;
   }
 
   /// The same step with the factorization in the free coordinates' space, for |F| ≤ m/2.
-  /// With U = A_F D_F^{-1/2}, V = C_moving,F D_F^{-1/2} and M = I + UᵀU (|F| × |F|):
+  /// With U = A_F D_F^{-1/2}, V = C_W,F D_F^{-1/2} and M = I + UᵀU (|F| × |F|):
   /// (I + UUᵀ)⁻¹ = I − U M⁻¹ Uᵀ (Woodbury), the κ block's Schur complement is
-  /// S = V M⁻¹ Vᵀ + δI, and
-  ///   Δκ = S⁻¹ (b_κ − V M⁻¹ Uᵀ b_ν),   c = b_ν − U Vᵀ Δκ,   Δν = c − U M⁻¹ Uᵀ c.
-  QpFailure newton_step_free_space(Index wm) {
+  /// S = V M⁻¹ Vᵀ + δI with right-hand side b_κ − V M⁻¹ Uᵀ b_ν (Δκ from it as in the row
+  /// space), c = b_ν − U Vᵀ Δκ and Δν = c − U M⁻¹ Uᵀ c.
+  QpFailure newton_step_free_space() {
     const auto f = static_cast<Index>(free_idx.size());
-    const Index q = m + wm;
+    const Index wn = w(), q = m + wn;
     auto U = U_store.leftCols(f);
     for (Index i = 0; i < f; ++i) {
       const Index j = free_idx[static_cast<size_t>(i)];
@@ -282,33 +330,29 @@ struct LowRankQpSolver::Impl {
     t.noalias() = U.transpose() * grad.head(m);
     Ml.solveInPlace(t);
     Ml.transpose().solveInPlace(t);  // t = M⁻¹ Uᵀ b_ν
-    if (wm > 0) {
-      auto V = V_store.topLeftCorner(wm, f);
-      for (Index c = 0; c < wm; ++c)
+    dy.head(m) = grad.head(m);
+    if (wn > 0) {
+      auto V = V_store.topLeftCorner(wn, f);
+      for (Index c = 0; c < wn; ++c)
         for (Index i = 0; i < f; ++i) {
           const Index j = free_idx[static_cast<size_t>(i)];
-          V(c, i) = Cw(moving[static_cast<size_t>(c)], j) * std::sqrt(inv_d[j]);
+          V(c, i) = Cw(c, j) * std::sqrt(inv_d[j]);
         }
-      auto W = W_store.topLeftCorner(f, wm);  // M⁻¹ Vᵀ
+      auto W = W_store.topLeftCorner(f, wn);  // M⁻¹ Vᵀ
       W = V.transpose();
       Ml.solveInPlace(W);
       Ml.transpose().solveInPlace(W);
-      auto S = K_store.topLeftCorner(wm, wm);
+      auto S = kappa_schur.topLeftCorner(wn, wn);
       S.noalias() = V * W;
-      S.diagonal().array() += row_block_shift(wm);
-      if (!cholesky_lower_in_place(K_store.data(), wm, K_store.outerStride(), threads))
-        return QpFailure::ReducedNotPositiveDefinite;
-      auto x2 = dy.tail(wm);
-      for (Index c = 0; c < wm; ++c) x2[c] = grad[m + moving[static_cast<size_t>(c)]];
-      x2.noalias() -= V * t;
-      S.triangularView<Eigen::Lower>().solveInPlace(x2);
-      S.triangularView<Eigen::Lower>().transpose().solveInPlace(x2);
+      S.diagonal().array() += row_block_shift();
+      auto b = kappa_rhs.head(wn);
+      b = grad.segment(m, wn);
+      b.noalias() -= V * t;
+      auto dkappa = dy.tail(wn);
+      if (!constrained_kappa_step(S, b, dkappa)) return QpFailure::ReducedNotPositiveDefinite;
       auto vx = f_buf2.head(f);
-      vx.noalias() = V.transpose() * x2;
-      dy.head(m) = grad.head(m);
+      vx.noalias() = V.transpose() * dkappa;
       dy.head(m).noalias() -= U * vx;  // c = b_ν − U Vᵀ Δκ
-    } else {
-      dy.head(m) = grad.head(m);
     }
     auto u = f_buf.head(f);
     u.noalias() = U.transpose() * dy.head(m);
@@ -319,10 +363,10 @@ struct LowRankQpSolver::Impl {
   }
 
   /// Maximizes φ over ν and the sign-constrained κ (σ_r κ_r ≥ 0: a row at its upper bound
-  /// pushes down, at its lower bound up) for the current working rows, by projected Newton
-  /// (Bertsekas 1982) in κ: multipliers at 0 whose gradient points out are held there, the
-  /// others and ν take the Newton step, and the line search projects κ back. z holds the
-  /// primal point after. The primal is feasible (z = 0), so φ is bounded above.
+  /// pushes down, at its lower bound up) for the current working rows, by semismooth Newton:
+  /// each step maximizes the Newton model over σ(κ + Δκ) ≥ 0 (constrained_kappa_step) and
+  /// the line search runs along the segment to it. z holds the primal point after. The primal
+  /// is feasible (z = 0), so φ is bounded above.
   QpFailure maximize(const Vector& lb, const Vector& ub, const QpSettings& settings,
                      int& iterations) {
     reserve_rows(w());
@@ -382,37 +426,26 @@ struct LowRankQpSolver::Impl {
         return QpFailure::IterationLimit;
       ++iterations;
 
-      // κ_r held at 0 when within ε of it with the gradient pointing out (ε-active set).
-      const double kappa_max = w() > 0 ? kap().lpNorm<Eigen::Infinity>() : 0.0;
-      const double eps = std::min(kActiveFraction * std::max(1.0, kappa_max), kappa_gap);
-      moving.clear();
-      for (Index r = 0; r < w(); ++r) {
-        const double sigma = working[static_cast<size_t>(r)].c.sign;
-        if (!(sigma * kappa[r] <= eps && sigma * grad[m + r] <= 0)) moving.push_back(r);
-      }
-      const auto wm = static_cast<Index>(moving.size());
       free_idx.clear();
       for (Index j = 0; j < n; ++j) {
         is_free[j] = s[j] / dv[j] > lb[j] && s[j] / dv[j] < ub[j];
         if (is_free[j]) free_idx.push_back(j);
       }
       const QpFailure solved = 2 * static_cast<Index>(free_idx.size()) <= m
-                                   ? newton_step_free_space(wm)
-                                   : newton_step_row_space(wm);
+                                   ? newton_step_free_space()
+                                   : newton_step_row_space();
       if (solved != QpFailure::None) return solved;
 
-      // Armijo search along the projected arc y(α) = P(y + αΔ); s moves with (ν, κ).
+      // Armijo search along the segment to the full step, which keeps σκ ≥ 0 (the clamp only
+      // removes roundoff); φ is concave along it. s moves with (ν, κ).
       minus_transposed_product(step.head(m), dir_s);
       double alpha = 1.0;
       bool accepted = false;
       for (int h = 0; h <= kMaxHalvings; ++h, alpha *= 0.5) {
         nu_trial = nu + alpha * step.head(m);
-        // Multipliers held near 0 move towards it along the segment (1 − α)κ_r.
-        kappa_trial.head(w()) = (1.0 - alpha) * kap();
-        for (Index c = 0; c < wm; ++c) {
-          const Index r = moving[static_cast<size_t>(c)];
+        for (Index r = 0; r < w(); ++r) {
           const double sigma = working[static_cast<size_t>(r)].c.sign;
-          kappa_trial[r] = sigma * std::max(0.0, sigma * (kappa[r] + alpha * step[m + c]));
+          kappa_trial[r] = sigma * std::max(0.0, sigma * (kappa[r] + alpha * step[m + r]));
         }
         s_trial = s + alpha * dir_s;
         if (w() > 0) {
