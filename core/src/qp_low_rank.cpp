@@ -23,8 +23,6 @@ namespace {
 constexpr Index kGatherColumns = 256;
 /// Columns of A per task of the parallel product Aᵀv (fixed, for thread-count independence).
 constexpr Index kProductChunk = 2048;
-/// Rows of A per task of the parallel product Av.
-constexpr Index kRowChunk = 128;
 /// Armijo sufficient-increase fraction and the number of step halvings tried.
 constexpr double kArmijoFraction = 1e-4;
 constexpr int kMaxHalvings = 50;
@@ -68,6 +66,7 @@ struct LowRankQpSolver::Impl {
   bool gram_valid = false;
   Index gram_updates = 0;  ///< columns added/removed since the last rebuild
   Matrix gather;
+  Matrix partial_products;  ///< m × (column chunks): the chunks' parts of Av
   // Newton iteration buffers.
   Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d;
   Matrix K_store, CwT_store, A_CwT_store;  ///< capacity buffers; the used parts are blocks
@@ -79,6 +78,8 @@ struct LowRankQpSolver::Impl {
   Index row_capacity = 0, buffers_m = -1;  ///< what reserve_rows sized the buffers for
   double trial_box_part = 0;
   bool carried = false;  ///< s_trial, z_trial hold the accepted point of the last iteration
+  /// s, z and Az hold the exact values at (ν, κ) where the last maximize() converged.
+  bool converged_state = false;
   std::vector<Index> moved, free_idx;
   RowCandidates candidates;
   // The κ step: the Newton model's maximiser over σκ ≥ 0, a |W|-variable QP in y = σ(κ + Δκ).
@@ -146,13 +147,18 @@ struct LowRankQpSolver::Impl {
     });
   }
 
-  /// out = Av, in fixed row chunks spread over the threads.
-  void product(const Vector& v, Vector& out) const {
-    const Index chunks = (m + kRowChunk - 1) / kRowChunk;
+  /// out = Av: each fixed column chunk's product A_chunk v_chunk (a contiguous pass over its
+  /// columns) on the threads, the partial sums then added in chunk order (the same result for
+  /// every thread count). Row chunks of the column-major A read it with a stride of m and ran
+  /// about 4× slower per call than Aᵀv.
+  void product(const Vector& v, Vector& out) {
+    const Index chunks = partial_products.cols();
     detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
-      const Index i0 = c * kRowChunk, len = std::min(kRowChunk, m - i0);
-      out.segment(i0, len).noalias() = A->middleRows(i0, len) * v;
+      const Index j0 = c * kProductChunk, len = std::min(kProductChunk, n - j0);
+      partial_products.col(c).noalias() = A->middleCols(j0, len) * v.segment(j0, len);
     });
+    out = partial_products.col(0);
+    for (Index c = 1; c < chunks; ++c) out += partial_products.col(c);
   }
 
   void compute_s(const Vector& nu_in, const Eigen::Ref<const Vector>& kappa_in, Vector& s_out) const {
@@ -377,7 +383,16 @@ struct LowRankQpSolver::Impl {
     bool exact = false;
     double box_part = 0;
     for (int it = 0;; ++it) {
-      if (it == 0 || it % kRefreshIterations == 0 || !carried) {
+      if (it == 0 && converged_state) {
+        // s, z and Az are exact for (ν, κ): rows that joined since have κ = 0, and only new
+        // bounds can change z (then Az is recomputed).
+        box_part = inner(s, lb, ub, z_trial);
+        if (z_trial != z) {
+          z.swap(z_trial);
+          product(z, Az);
+        }
+        exact = true;
+      } else if (it == 0 || it % kRefreshIterations == 0 || !carried) {
         compute_s(nu, kap(), s);
         box_part = inner(s, lb, ub, z);
         product(z, Az);
@@ -417,7 +432,11 @@ struct LowRankQpSolver::Impl {
           grad.head(m).lpNorm<Eigen::Infinity>() <= settings.dual_tol * nu_scale &&
           kappa_gap <= std::max(settings.dual_tol * target_scale,
                                 kRowAccuracy * settings.row_violation_tol);
-      if (converged && exact) return QpFailure::None;
+      if (converged && exact) {
+        converged_state = true;
+        return QpFailure::None;
+      }
+      converged_state = false;
       if (converged) {
         --it;  // recompute exactly and test again (not an iteration)
         continue;
@@ -483,6 +502,7 @@ struct LowRankQpSolver::Impl {
   void reset_dual() {
     nu.setZero(m);
     working.clear();
+    converged_state = false;
   }
 
   /// Rounds: maximize the dual for the working rows, then add the most violated other rows
@@ -548,6 +568,7 @@ void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g, i
   s.inv_d = d.cwiseInverse();
   for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.z_prev}) v->resize(s.n);
   s.Az.resize(s.m);
+  s.partial_products.resize(s.m, (s.n + kProductChunk - 1) / kProductChunk);
 }
 
 QpResult LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
