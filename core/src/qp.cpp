@@ -88,6 +88,8 @@ struct QpSolver::Impl {
     H = &H_;
     g = &g_;
     warm.valid = false;
+    block_workspace.candidates.set_threads(threads);
+    exact_workspace.candidates.set_threads(threads);
     finite = H_.allFinite() && g_.allFinite();
     factored = false;
     if (!finite) return;

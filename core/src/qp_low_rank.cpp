@@ -551,6 +551,7 @@ LowRankQpSolver::~LowRankQpSolver() = default;
 void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g, int threads) {
   Impl& s = *impl_;
   s.threads = std::max(1, threads);
+  s.candidates.set_threads(s.threads);
   s.A = &A;
   s.d = &d;
   s.g = &g;

@@ -9,20 +9,17 @@ void RowCandidates::begin(const std::vector<RowBlock>& blocks, Index n) {
   blocks_ = &blocks;
   n_ = n;
   in_cand_.resize(blocks.size());
-  Index largest = 0;
-  for (size_t b = 0; b < blocks.size(); ++b) {
+  for (size_t b = 0; b < blocks.size(); ++b)
     in_cand_[b].assign(static_cast<size_t>(blocks[b].lo.size()), 0);
-    largest = std::max(largest, blocks[b].lo.size());
-  }
-  if (row_violation_.size() < largest) row_violation_.resize(largest);
-  if (segment_values_.size() < largest) segment_values_.resize(largest);
-  segments_.reserve(static_cast<size_t>(largest));
   if (reference_.size() < blocks.size()) reference_.resize(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b) {
     Reference& ref = reference_[b];
     const Index m = blocks[b].lo.size();
     if (ref.values.size() < m) ref.values.resize(m);
     if (ref.norms.size() < m) ref.norms.resize(m);
+    if (ref.violation.size() < m) ref.violation.resize(m);
+    if (ref.segment_values.size() < m) ref.segment_values.resize(m);
+    ref.segments.reserve(static_cast<size_t>(m));
     if (ref.at.size() != n) ref.at.resize(n);
     ref.valid = ref.has_norms = false;
   }
@@ -45,14 +42,20 @@ void RowCandidates::add(int b, Index row) {
 }
 
 double RowCandidates::max_violation(const Vector& z) {
+  evaluate_blocks(z, 0.0);
   double worst = 0;
   for (size_t b = 0; b < blocks_->size(); ++b) {
     const Index m = (*blocks_)[b].lo.size();
-    if (m == 0) continue;
-    violations(b, z, 0.0);
-    worst = std::max(worst, row_violation_.head(m).maxCoeff());
+    if (m > 0) worst = std::max(worst, reference_[b].violation.head(m).maxCoeff());
   }
   return worst;
+}
+
+void RowCandidates::evaluate_blocks(const Vector& z, double tol) {
+  const auto blocks = static_cast<int>(blocks_->size());
+  detail::parallel_for(std::min(threads_, blocks), blocks, [&](int b) {
+    if ((*blocks_)[static_cast<size_t>(b)].lo.size() > 0) violations(static_cast<size_t>(b), z, tol);
+  });
 }
 
 void RowCandidates::violations(size_t b, const Vector& z, double tol) {
@@ -62,7 +65,7 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
   Reference& ref = reference_[b];
   auto values = ref.values.head(m);
   auto norms = ref.norms.head(m);
-  auto viol = row_violation_.head(m);
+  auto viol = ref.violation.head(m);
   const auto side = [&blk](Index r, double value) {
     return std::max(value - blk.hi[r], blk.lo[r] - value);
   };
@@ -88,24 +91,25 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
   const double gamma = 2 * static_cast<double>(n_) * u;
   const double reach = (z - ref.at).norm() + gamma * (ref.at_norm + z.norm());
   // Segments [begin, end) of rows that z may violate (NaN counts as may).
-  segments_.clear();
+  auto& segments = ref.segments;
+  segments.clear();
   Index covered = 0;
   for (Index r = 0; r < m; ++r) {
     const double bound = side(r, values[r]) + (1 + 1e-10) * norms[r] * reach;
     if (bound <= tol) continue;
-    if (!segments_.empty() && r - segments_.back().second < kSegmentGap) {
-      covered += r + 1 - segments_.back().second;
-      segments_.back().second = r + 1;
+    if (!segments.empty() && r - segments.back().second < kSegmentGap) {
+      covered += r + 1 - segments.back().second;
+      segments.back().second = r + 1;
     } else {
-      segments_.push_back({r, r + 1});
+      segments.push_back({r, r + 1});
       ++covered;
     }
   }
   if (static_cast<double>(covered) > kRecheckFraction * static_cast<double>(m))
     return evaluate_all();
   viol.setZero();
-  for (const auto& [r0, r1] : segments_) {
-    auto seg = segment_values_.segment(r0, r1 - r0);
+  for (const auto& [r0, r1] : segments) {
+    auto seg = ref.segment_values.segment(r0, r1 - r0);
     seg.noalias() = C.middleRows(r0, r1 - r0) * z;
     for (Index r = r0; r < r1; ++r) viol[r] = side(r, seg[r - r0]);
   }

@@ -6,6 +6,7 @@
 #include <utility>
 #include <vector>
 
+#include "../parallel.hpp"
 #include "hygipo/qp.hpp"
 
 namespace hygipo::qp_detail {
@@ -46,6 +47,10 @@ class RowCandidates {
   /// Starts with no candidates for `blocks` (borrowed until the next begin()), n variables.
   void begin(const std::vector<RowBlock>& blocks, Index n);
 
+  /// Threads of the full checks: the blocks are evaluated in parallel, each by the same code
+  /// as on one thread, so the results do not depend on the count.
+  void set_threads(int threads) { threads_ = std::max(1, threads); }
+
   /// The candidate (not excluded) most violated per unit row norm beyond `best`; updates best.
   template <class Excluded>
   bool most_violated(const Vector& z, double tol, const Excluded& excluded, double& best,
@@ -76,13 +81,13 @@ class RowCandidates {
   /// candidate. True when no such row is violated.
   template <class Excluded>
   bool full_check(const Vector& z, double tol, const Excluded& excluded) {
+    evaluate_blocks(z, tol);
     bool clean = true;
     for (size_t b = 0; b < blocks_->size(); ++b) {
       const RowBlock& blk = (*blocks_)[b];
       const Index m = blk.lo.size();
       if (m == 0) continue;
-      auto viol = row_violation_.head(m);
-      violations(b, z, tol);
+      auto viol = reference_[b].violation.head(m);
       for (Index r = 0; r < m; ++r) {
         if (excluded(static_cast<int>(b), r)) viol[r] = 0.0;
         if (viol[r] > tol) clean = false;
@@ -105,20 +110,25 @@ class RowCandidates {
   }
 
  private:
-  /// A block's last complete evaluation: values v₀ = C z₀ at `at` = z₀, and its row norms.
+  /// A block's last complete evaluation: values v₀ = C z₀ at `at` = z₀, and its row norms;
+  /// and the block's buffers of a check (violations, re-evaluated segments and their values).
   struct Reference {
     Vector values, at, norms;
     double at_norm = 0;
     bool valid = false, has_norms = false;
+    Vector violation;        // the violations at the last check
+    Vector segment_values;   // row values on the re-evaluated segments (indexed by row)
+    std::vector<std::pair<Index, Index>> segments;
   };
   void add(int b, Index row);
-  /// Block b's row violations max(C_r z − hi_r, lo_r − C_r z) at z into row_violation_, with 0
+  /// Block b's row violations max(C_r z − hi_r, lo_r − C_r z) at z into its `violation`, with 0
   /// for the rows that cannot exceed `tol` (not evaluated).
   void violations(size_t b, const Vector& z, double tol);
+  /// violations() of every block, the blocks spread over the threads.
+  void evaluate_blocks(const Vector& z, double tol);
 
   std::vector<Reference> reference_;
-  Vector segment_values_;  // row values on the re-evaluated segments (indexed by row)
-  std::vector<std::pair<Index, Index>> segments_;
+  int threads_ = 1;
 
   const std::vector<RowBlock>* blocks_ = nullptr;
   Index n_ = 0;
@@ -126,8 +136,7 @@ class RowCandidates {
   std::vector<std::pair<int, Index>> cand_;
   RowMatrix rows_;  // the first |cand_| rows are the candidates; capacity grows by doubling
   std::vector<double> norm_;
-  Vector values_;         // candidate row values
-  Vector row_violation_;  // one block's violations at a full check
+  Vector values_;  // candidate row values
 };
 
 }  // namespace hygipo::qp_detail
