@@ -80,49 +80,22 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
   cand.begin(blocks, n);
   PdasContext ctx{*in.L, z_unconstrained, chol, *in.units, *in.inverse, ws.box_pass};
   ws.box_pass.forget_row_columns();
-  const double dual_tol = settings.dual_tol * std::max(1.0, g.lpNorm<Eigen::Infinity>());
   for (int round = 0; round < settings.max_block_rounds; ++round) {
-    // The multipliers before this round's solve (0 for a row that has just joined).
-    if (ws.y_before.size() < m_rows) ws.y_before.resize(ws.y_rows.size());
-    ws.y_before.head(m_rows) = y();
     const QpFailure failure = pdas(H, g, lb, ub, E(), e(), z, y(), active, settings, ctx, res.iterations);
     res.used_inverse = res.used_inverse || ctx.used_inverse;
     if (failure != QpFailure::None) return failure;
-    // Of the rows whose multiplier turned negative, the one that crosses 0 first on the segment
-    // from the multipliers before the solve to after it leaves (the ratio test of a dual
-    // active-set step, Goldfarb & Idnani): dropping the most negative one instead drops rows
-    // of the solution that a joining row pushed past 0 and makes W oscillate. Ties (rows whose
-    // multiplier was 0 before) go to the most negative.
-    Index worst = -1;
-    double first_crossing = 2;
-    for (Index j = 0; j < m_rows; ++j) {
-      const double after = ws.y_rows[j];
-      if (!(after < -dual_tol)) continue;
-      const double before = ws.y_before[j];
-      const double crossing = before > 0 ? before / (before - after) : 0.0;
-      if (crossing < first_crossing || (crossing == first_crossing && after < ws.y_rows[worst])) {
-        first_crossing = crossing;
-        worst = j;
-      }
-    }
-    if (worst >= 0) {
-      in_w[W[worst].block][W[worst].index] = 0;
-      W.erase(W.begin() + worst);
-      ws.box_pass.drop_row_column(worst);
-      for (Index j = worst; j + 1 < m_rows; ++j) {
-        ws.E_rows.row(j) = ws.E_rows.row(j + 1);
-        ws.e_rows[j] = ws.e_rows[j + 1];
-        ws.y_rows[j] = ws.y_rows[j + 1];
-      }
-      --m_rows;
-      continue;
-    }
-    // Copied member by member so that last keeps its storage.
+    // Copied member by member so that last keeps its storage. Only the rows that hold (y > 0)
+    // are active at this point: the box pass treats W's rows as inequalities, and a row with
+    // y = 0 may lie inside its bound, where the exact phase must not start with it active.
     last.z = z;
     last.active = active;
-    last.rows = W;
+    last.rows.clear();
     if (last.y.size() < m_rows) last.y.resize(std::max(m_rows, 2 * last.y.size()));
-    last.y.head(m_rows) = y();
+    for (Index j = 0; j < m_rows; ++j)
+      if (ws.y_rows[j] > 0) {
+        last.y[static_cast<Index>(last.rows.size())] = ws.y_rows[j];
+        last.rows.push_back(W[static_cast<size_t>(j)]);
+      }
     last.valid = true;
     // The most violated candidate joins W; when none is violated, a full check.
     const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
@@ -159,7 +132,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       }
     for (size_t j = 0; j < W.size(); ++j)
       res.row_duals[W[j].block][W[j].index] = W[j].sign * ws.y_rows[static_cast<Index>(j)];
-    res.active_rows = static_cast<int>(W.size());
+    for (Index j = 0; j < m_rows; ++j) res.active_rows += ws.y_rows[j] != 0;
     fill_objective_and_violations(H, g, lb, ub, cand, res, ws.objective);
     return QpFailure::None;
   }

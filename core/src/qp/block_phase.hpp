@@ -12,7 +12,7 @@
 namespace hygipo::qp_detail {
 
 /// State of the block phase at its last KKT point of a restricted problem: box bounds decided
-/// by PDAS, the rows of W at equality with multipliers ≥ 0.
+/// by PDAS, and the rows of W that hold (multipliers > 0), at equality.
 struct BlockState {
   Vector z;
   std::vector<int> active;
@@ -53,7 +53,6 @@ struct BlockPhaseWorkspace {
   /// (capacity grows, never shrinks, so row changes do not allocate in steady state).
   Matrix E_rows;
   Vector e_rows, y_rows;
-  Vector y_before;  ///< y_rows before a round's PDAS solve (the ratio test's start)
 };
 
 /// The problem data shared by all solves after one setup (all borrowed).
@@ -67,10 +66,9 @@ struct BlockPhaseInput {
 };
 
 /// Block phase for problems with much of the box active: PDAS decides the bounds (many at
-/// once) while the rows are handled by an outer primal-dual active-set loop — the rows of W
-/// are equalities of the PDAS problem; of the rows whose multipliers have the wrong sign, the
-/// one whose multiplier crossed 0 first during the round leaves W; else the most violated row
-/// joins it. Starts from `warm` when given, else from the unconstrained
+/// once) and, at each of its iterations, which rows of the working set W hold (W's rows are
+/// inequalities of the PDAS problem); an outer loop adds the most violated row to W until
+/// none is violated. W only grows. Starts from `warm` when given, else from the unconstrained
 /// minimiser clipped to the box. Returns None with `res` filled when it ends at a KKT point of
 /// the full problem; otherwise why it stopped, with `last` holding its last restricted KKT
 /// point (if any).

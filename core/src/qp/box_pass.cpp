@@ -21,12 +21,6 @@ void reserve_keeping(Matrix& m, Index rows, Index cols) {
   if (m.rows() >= rows && m.cols() >= cols) return;
   m.conservativeResize(std::max(rows, m.rows()), std::max(cols, 2 * m.cols()));
 }
-/// Shifts columns j+1 … cols−1 of m one to the left.
-void drop_column(Matrix& m, Index j, Index& cols) {
-  if (j >= cols) return;
-  for (Index c = j; c + 1 < cols; ++c) m.col(c) = m.col(c + 1);
-  --cols;
-}
 /// FNV-1a over the signs σ_i ∈ {−1, 0, 1}: equal active sets give equal fingerprints; distinct
 /// ones collide with probability ~2⁻⁶⁴ (a collision only ends the pass early, never changes a
 /// returned KKT point).
@@ -45,12 +39,21 @@ constexpr double kArmijoReduction = 0.5;
 constexpr int kArmijoMaxReductions = 40;
 /// Upper bound of the ε of the ε-active set, as a fraction of the narrowest box width.
 constexpr double kActiveBandFraction = 1e-3;
-}  // namespace
 
-void BoxPassWorkspace::drop_row_column(Index j) {
-  drop_column(Ve, j, ve_cols);
-  drop_column(HiEt, j, hiet_cols);
+/// y = argmin ½yᵀSy − bᵀy over y ≥ 0 (S: lower triangle), from max(y, 0): the multipliers of
+/// the working rows E z ≤ e for the current bounds. Where all are positive it is S⁻¹b, the
+/// rows as equalities.
+bool row_multipliers(BoxPassWorkspace& w, const Eigen::Ref<const Matrix>& S,
+                     const Eigen::Ref<const Vector>& b, Eigen::Ref<Vector> y) {
+  const Index nw = S.rows();
+  reserve(w.row_y, nw);
+  auto start = w.row_y.head(nw);
+  start = y.cwiseMax(0.0);
+  if (!w.row_qp.solve(S, b, start)) return false;
+  y = start;
+  return true;
 }
+}  // namespace
 
 QpFailure projected_newton(const Matrix& H, const Vector& g, const Vector& lb, const Vector& ub,
                            Vector& z, std::vector<int>& active, const QpSettings& settings,
@@ -311,7 +314,29 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       }
       auto lambda = w.lambda.head(nm);
       lambda = rhs;
-      solve_gram(S, lambda);
+      if (nw == 0) {
+        solve_gram(S, lambda);
+      } else {
+        // S = [L_A 0; Y L_W][L_A 0; Y L_W]ᵀ: with u = L⁻¹rhs the rows' Schur complement is
+        // L_W L_Wᵀ with right-hand side L_W u_W; then λ_A = L_A⁻ᵀ(u_A − Yᵀy).
+        S.triangularView<Eigen::Lower>().solveInPlace(lambda);
+        const auto Lw = S.bottomRightCorner(nw, nw);  // lower triangle
+        reserve(w.row_rhs, nw);
+        reserve(w.row_schur, nw, nw);
+        auto b = w.row_rhs.head(nw);
+        b.noalias() = Lw.triangularView<Eigen::Lower>() * lambda.tail(nw);
+        auto Sw = w.row_schur.topLeftCorner(nw, nw);
+        for (Index i = 0; i < nw; ++i)
+          for (Index j = 0; j <= i; ++j) Sw(i, j) = Lw.row(i).head(j + 1).dot(Lw.row(j).head(j + 1));
+        auto yw = lambda.tail(nw);
+        yw = y;
+        if (!row_multipliers(w, Sw, b, yw)) return QpFailure::DependentConstraints;
+        if (na > 0) {
+          auto ua = lambda.head(na);
+          ua.noalias() -= S.bottomLeftCorner(nw, na).transpose() * yw;
+          S.topLeftCorner(na, na).triangularView<Eigen::Lower>().transpose().solveInPlace(ua);
+        }
+      }
       if (through_inverse) {
         const Matrix& Hi = ctx.inverse.matrix();
         if (nw > 0) shift.noalias() = w.HiEt.topLeftCorner(n, nw) * lambda.tail(nw);
@@ -355,6 +380,9 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         auto S = w.S.topLeftCorner(nw, nw);
         S.noalias() = Z.transpose() * Z;
         ctx.chol.upper().solveInPlace(Z);
+        reserve(w.row_schur, nw, nw);
+        auto Sw = w.row_schur.topLeftCorner(nw, nw);
+        Sw = S;
         Eigen::LLT<Eigen::Ref<Matrix>> schur(S);  // factors S in place
         if (singular(schur)) return QpFailure::DependentConstraints;
         auto r2 = w.r2.head(nw);
@@ -363,7 +391,7 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         auto schur_rhs = w.schur_rhs.head(nw);
         schur_rhs.noalias() = Ef * zf;
         schur_rhs -= r2;
-        y = schur.solve(schur_rhs);
+        if (!row_multipliers(w, Sw, schur_rhs, y)) return QpFailure::DependentConstraints;
         zf.noalias() -= Z * y;
       }
       for (Index a = 0; a < nf; ++a) z[F[a]] = zf[a];

@@ -1,11 +1,12 @@
 // The box pass of the QP solver (internal): a primal-dual active-set method on the bounds with
-// the working-set rows as equalities.
+// the working-set rows as inequalities.
 #pragma once
 
 #include <cstdint>
 #include <vector>
 
 #include "hygipo/qp.hpp"
+#include "nonnegative_qp.hpp"
 #include "subset_cholesky.hpp"
 
 namespace hygipo::qp_detail {
@@ -22,13 +23,15 @@ struct BoxPassWorkspace {
   Matrix V, S, Z, Ef; ///< range-space V = L⁻¹Nᵀ, its Gram matrix; null-space Z and E_F
   Matrix HiEt;        ///< H⁻¹Eᵀ (n × nw), for range-space solves through H⁻¹
   /// Leading columns of Ve and HiEt that hold the current rows of E. The block phase only
-  /// appends rows and erases them (drop_row_column), so the columns persist across its rounds;
-  /// a call computes the missing ones.
+  /// appends rows, so the columns persist across its rounds; a call computes the missing ones.
   Index ve_cols = 0, hiet_cols = 0;
   void forget_row_columns() { ve_cols = hiet_cols = 0; }
-  /// Row j of E was erased (the rows after it move up by one).
-  void drop_row_column(Index j);
   Vector rhs, lambda, shift, r2, schur_rhs;
+  /// The rows' multipliers y ≥ 0 of each iteration (the rows as inequalities): their Schur
+  /// complement, its right-hand side and the small QP (NonnegativeQp).
+  Matrix row_schur;
+  Vector row_rhs, row_y;
+  NonnegativeQp row_qp;
   std::vector<int> next;
   /// Fingerprints of the active sets already tried in this call (cycle detection).
   std::vector<std::uint64_t> seen;
@@ -49,15 +52,20 @@ struct PdasContext {
 };
 
 /// Primal-dual active-set method (Hintermüller, Ito & Kunisch 2002) for the box problem with
-/// equality rows,  min ½zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub,  E z = e.
+/// working rows,  min ½zᵀHz + gᵀz  s.t.  lb ≤ z ≤ ub,  E z ≤ e.
 /// With μ = −(Hz + g + Eᵀy), index i is active at ub when z_i + cμ_i > ub_i (at lb when < lb_i);
-/// each iteration solves the problem with the active bounds A and the rows as equalities,
-/// N z = b with N = [e_iᵀ (i ∈ A); E], by whichever is cheaper:
+/// each iteration solves the problem with the active bounds A at equality and the rows as
+/// inequalities: the rows' multipliers y ≥ 0 minimize ½yᵀSy − bᵀy (a small QP, NonnegativeQp)
+/// with S the rows' Schur complement after the bounds are eliminated, so the rows' signs are
+/// decided at every iteration together with the bounds (where all y > 0 this is the equality
+/// solve N z = b with N = [e_iᵀ (i ∈ A); E]). Each iteration's linear algebra takes whichever
+/// way is cheaper:
 ///  - null space: the Cholesky factor of H_FF (updated when F changes little), z_F from
-///    H_FF z_F = −g_F − H_FA z_A and the rows through the Schur complement E_F H_FF⁻¹ E_Fᵀ;
+///    H_FF z_F = −g_F − H_FA z_A and the rows through S = E_F H_FF⁻¹ E_Fᵀ;
 ///  - range space: the factor of the full H, V = L⁻¹Nᵀ, λ = (VᵀV)⁻¹(N z_u − b) and
-///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y. Once H⁻¹ is
-///    formed (InverseHessian's rule), VᵀV = N H⁻¹ Nᵀ is gathered from it and z = z_u − H⁻¹Nᵀλ.
+///    z = z_u − L⁻ᵀVλ with z_u the unconstrained minimiser; λ holds μ_A and y, and S is the
+///    trailing block of VᵀV's factor (bounds ordered first). Once H⁻¹ is formed
+///    (InverseHessian's rule), VᵀV = N H⁻¹ Nᵀ is gathered from it and z = z_u − H⁻¹Nᵀλ.
 /// A fixed point satisfies the KKT conditions. `active` holds σ per variable (+1 ub, −1 lb,
 /// 0 free). PDAS converges in finitely many steps when H is an M-matrix; for the update's dense H
 /// it usually settles in 2–20 iterations but may also cycle, so the iterations stop when an
