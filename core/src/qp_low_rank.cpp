@@ -17,6 +17,7 @@ namespace hygipo {
 using qp_detail::Constraint;
 using qp_detail::NonnegativeQp;
 using qp_detail::RowCandidates;
+using qp_detail::kRowsPerRound;
 
 namespace {
 /// Columns of A gathered per dsyrk when A_F D_F⁻¹ A_Fᵀ is updated (bounds the gather buffer).
@@ -33,8 +34,6 @@ constexpr double kPhiRoundoff = 1e-13;
 /// The κ block of the Newton matrix, C_W,F D_F⁻¹ C_W,Fᵀ, is singular when a working row has no
 /// free variable; it is shifted by this fraction of max(1, its largest diagonal entry).
 constexpr double kRowBlockShift = 1e-10;
-/// Violated rows added to the working set per round (the most violated first).
-constexpr int kRowsPerRound = 8;
 /// Working rows are met to this fraction of row_violation_tol (the δ shift of the κ block
 /// makes the last digits converge only linearly).
 constexpr double kRowAccuracy = 1e-2;

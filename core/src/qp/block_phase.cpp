@@ -97,7 +97,8 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
         last.rows.push_back(W[static_cast<size_t>(j)]);
       }
     last.valid = true;
-    // The most violated candidate joins W; when none is violated, a full check.
+    // The most violated candidates join W (up to kRowsPerRound); when none is violated, a
+    // full check.
     const auto excluded = [&in_w](int b, Index r) { return in_w[b][r] != 0; };
     Constraint join{};
     double best = 0;
@@ -108,15 +109,19 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
     }
     if (found) {
-      const RowBlock& blk = blocks[join.block];
-      const Index k = m_rows;
-      ensure_rows(k + 1);
-      m_rows = k + 1;
-      ws.E_rows.row(k) = join.sign * blk.rows->row(join.index);
-      ws.e_rows[k] = join.sign > 0 ? blk.hi[join.index] : -blk.lo[join.index];
-      ws.y_rows[k] = 0;
-      W.push_back(join);
-      in_w[join.block][join.index] = 1;
+      for (int joined = 0; found && joined < kRowsPerRound; ++joined) {
+        const RowBlock& blk = blocks[join.block];
+        const Index k = m_rows;
+        ensure_rows(k + 1);
+        m_rows = k + 1;
+        ws.E_rows.row(k) = join.sign * blk.rows->row(join.index);
+        ws.e_rows[k] = join.sign > 0 ? blk.hi[join.index] : -blk.lo[join.index];
+        ws.y_rows[k] = 0;
+        W.push_back(join);
+        in_w[join.block][join.index] = 1;
+        best = 0;
+        found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
+      }
       continue;
     }
     res.status = QpStatus::Solved;

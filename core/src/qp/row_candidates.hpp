@@ -22,6 +22,10 @@ constexpr double kRecheckFraction = 0.5;
 /// Rows to re-evaluate that are fewer than this many rows apart share a segment (8 doubles
 /// are one cache line of a column).
 constexpr Index kSegmentGap = 8;
+/// Violated rows (the most violated candidates first) that join a working set per round, in
+/// the dense form's block phase and in the low-rank form. Both decide the working rows' signs
+/// jointly at every iteration, so rows may join in groups.
+constexpr int kRowsPerRound = 8;
 
 /// A constraint sign·(a·z) ≤ sign·bound: a row of a block (block ≥ 0) or the bound of
 /// variable `index` (block = −1); sign +1 for the upper side, −1 for the lower side.
