@@ -53,7 +53,8 @@ struct QpSettings {
   int max_block_rounds = 20;
   /// The block phase runs first when more than this fraction of the unconstrained minimiser's
   /// entries lie outside the box (below it, the dual method adds those bounds one by one).
-  double box_pass_fraction = 0.05;
+  /// 0: whenever any entry does (docs/algorithm.md, "Solver"; 0.05 until session 21).
+  double box_pass_fraction = 0.0;
   double row_violation_tol = 1e-7; ///< a row is violated when outside [lo − tol, hi + tol]
   double box_violation_tol = 1e-12; ///< a bound is violated when passed by more than this
   /// A fixed variable is freed when its gradient points inside by more than

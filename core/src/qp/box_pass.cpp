@@ -383,7 +383,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         reserve(w.row_schur, nw, nw);
         auto Sw = w.row_schur.topLeftCorner(nw, nw);
         Sw = S;
-        Eigen::LLT<Eigen::Ref<Matrix>> schur(S);  // factors S in place
+        // Factored only to test for dependent rows (the range space tests its Gram factor).
+        Eigen::LLT<Eigen::Ref<Matrix>> schur(S);
         if (singular(schur)) return QpFailure::DependentConstraints;
         auto r2 = w.r2.head(nw);
         r2 = e;
