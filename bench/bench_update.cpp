@@ -161,11 +161,16 @@ void BM_FullUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_FullUpdate)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
 
+/// The constrained fixture's update (which update of its run it is, as a counter).
+void run_constrained_benchmark(benchmark::State& state, LearnerUse use) {
+  const ConstrainedFixture f(static_cast<int>(state.range(0)));
+  run_update_benchmark(state, f, &f.start_radius, use);
+  state.counters["update"] = f.update;
+}
+
 /// The first update of a training run with state-constraint rows active in the QP.
 void BM_FullUpdateConstrained(benchmark::State& state) {
-  const ConstrainedFixture f(static_cast<int>(state.range(0)));
-  run_update_benchmark(state, f, &f.start_radius);
-  state.counters["update"] = f.update;
+  run_constrained_benchmark(state, LearnerUse::Fresh);
 }
 BENCHMARK(BM_FullUpdateConstrained)
     ->Arg(1)
@@ -183,9 +188,7 @@ void BM_FullUpdateReusedLearner(benchmark::State& state) {
 }
 BENCHMARK(BM_FullUpdateReusedLearner)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
 void BM_FullUpdateConstrainedReusedLearner(benchmark::State& state) {
-  const ConstrainedFixture f(static_cast<int>(state.range(0)));
-  run_update_benchmark(state, f, &f.start_radius, LearnerUse::Reused);
-  state.counters["update"] = f.update;
+  run_constrained_benchmark(state, LearnerUse::Reused);
 }
 BENCHMARK(BM_FullUpdateConstrainedReusedLearner)
     ->Arg(1)
