@@ -90,9 +90,10 @@ inline void lifted_column_block(const double* C, int n, int m, double* X, const 
 template <int V>
 inline void lifted_columns_fixed(const double* C, int n, int m, double* X, const double* H,
                                  Index first, Index last) {
-  // Column blocks of at most 12 accumulators, which leave registers for C's column and the
-  // broadcasts (16 vector registers with AVX2, 32 with AVX-512).
-  constexpr int CB = V == 1 ? 8 : (12 / V > 0 ? 12 / V : 1);
+  // Column blocks of at most kAccumulators accumulators, which leave registers for C's column
+  // and the broadcasts (16 vector registers with AVX2, 32 with AVX-512).
+  constexpr int kAccumulators = Packet::width == 8 ? 24 : 12;
+  constexpr int CB = V == 1 ? 8 : (kAccumulators / V > 0 ? kAccumulators / V : 1);
   constexpr int ld = V * Packet::width;
   Index j = first;
   for (; j + CB <= last; j += CB) lifted_column_block<V, CB>(C, n, m, X + j * ld, H + j * m);
