@@ -154,7 +154,8 @@ TEST(QuadLearning, SingleHessianStepIsWithinThePerturbationBound) {
   }
   ASSERT_EQ(qp[0].H.rows(), b.policy->num_params());
   ASSERT_EQ(qp[1].H.rows(), b.policy->num_params());
-  EXPECT_EQ(qp[0].g, qp[1].g);  // the gradient stays double
+  // The gradient stays double: M_θᵀ(√w ⊙ r) instead of (√w ⊙ M_θ)ᵀr, the same to roundoff.
+  EXPECT_LE((qp[1].g - qp[0].g).norm(), 1e-13 * qp[0].g.norm());
   // The damping ε·mean(diag H) of each run, and E = the change of the undamped cost Hessian.
   const double eps = cfg.learner.step_regularization;
   const auto k = static_cast<double>(qp[0].H.rows());

@@ -118,10 +118,11 @@ UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
     quadratic.H.setZero(k, k);
     const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
     const Index batch_cost_rows = static_cast<Index>(max_batch_size) * p.task.horizon * cost_states;
-    weighted_cost_rows.resize(batch_cost_rows, k);
     if (p.settings.hessian_precision == "single") {
       hessian_single.setZero(k, k);
       weighted_cost_rows_single.resize(batch_cost_rows, k);
+    } else {
+      weighted_cost_rows.resize(batch_cost_rows, k);
     }
   }
   quadratic.g.setZero(k);
@@ -178,6 +179,29 @@ void linearize_batch(const UpdateProblem& p, const Linearizer& linearizer,
   summary.lifted_seconds = wall * rec / total;
 }
 
+namespace {
+/// Single precision: rows first … first + N·|cost| − 1 of the float32 cost rows ← √w ⊙ M_θ
+/// (computed in double, rounded once), and g += scale · M_θᵀ(√w ⊙ r), in one pass over M_θ.
+/// Each column is done by one thread in a fixed order, so neither depends on the thread count.
+void weighted_rows_single(const Matrix& cost_theta, UpdateWorkspace& ws, double scale, Index first,
+                          int threads, Vector& g) {
+  const Index rows = cost_theta.rows(), k = cost_theta.cols();
+  ws.cost_gradient_weight.resize(rows);
+  ws.cost_gradient_weight.array() = ws.cost_row_weight.array() * ws.cost_residual.array();
+  const Vector& weight = ws.cost_row_weight;
+  const Vector& gradient_weight = ws.cost_gradient_weight;
+  Eigen::MatrixXf& out = ws.weighted_cost_rows_single;
+  parallel_for(threads, threads, [&](int thread) {
+    const Index begin = k * thread / threads, end = k * (thread + 1) / threads;
+    for (Index j = begin; j < end; ++j) {
+      const auto column = cost_theta.col(j);
+      out.col(j).segment(first, rows) = (weight.array() * column.array()).cast<float>().matrix();
+      g[j] += scale * column.dot(gradient_weight);
+    }
+  });
+}
+}  // namespace
+
 void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
                      const std::vector<Trajectory>& batch, UpdateWorkspace& ws) {
   const auto B = static_cast<int>(batch.size());
@@ -195,19 +219,25 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
   // low-rank form: one rollout's rows at a time (q.rows holds them all).
-  const Index weighted_needed = q.low_rank ? N * nc : cost_rows;
-  if (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k)
-    ws.weighted_cost_rows.resize(weighted_needed, k);
+  // Single precision: the float32 rows only (written straight from M_θ, below).
   const bool single = !q.low_rank && p.settings.hessian_precision == "single";
+  const Index weighted_needed = single ? 0 : q.low_rank ? N * nc : cost_rows;
+  if (weighted_needed > 0 &&
+      (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k))
+    ws.weighted_cost_rows.resize(weighted_needed, k);
+  Eigen::MatrixXf& rows_single = ws.weighted_cost_rows_single;
   if (q.low_rank) {
     q.cost_rows = cost_rows;
     if (q.rows.rows() != all_rows || q.rows.cols() != k) q.rows.resize(all_rows, k);
   } else {
     if (q.H.rows() != k) q.H.resize(k, k);
-    q.H.setZero();
     if (single) {
+      // H's lower triangle is overwritten by the widened float32 one and the upper mirrored.
       if (ws.hessian_single.rows() != k) ws.hessian_single.resize(k, k);
       ws.hessian_single.setZero();
+      if (rows_single.rows() < cost_rows || rows_single.cols() != k) rows_single.resize(cost_rows, k);
+    } else {
+      q.H.setZero();
     }
   }
   q.g.setZero();
@@ -235,16 +265,22 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
         ws.cost_residual[row] = sw * (tr.states(i, t) + ws.cost_shift[row] - tr.reference[i]);
         ws.cost_row_weight[row] = sw;
       }
-    // Scaled column by column (contiguous in the column-major matrix), not row by row.
-    auto weighted = ws.weighted_cost_rows.middleRows(q.low_rank ? 0 : static_cast<Index>(b) * N * nc, N * nc);
-    weighted.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
     // The t = 0 term of (12) is constant in θ̂.
     q.c0 += ((task.running_weight.array() * (start - tr.reference).array().square()).sum() +
              ws.cost_residual.squaredNorm()) /
             B;
-    if (q.low_rank)
-      q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * weighted;
-    q.g.noalias() += scale * (weighted.transpose() * ws.cost_residual);
+    if (single) {
+      weighted_rows_single(L.cost_theta, ws, scale, static_cast<Index>(b) * N * nc, p.settings.threads,
+                           q.g);
+    } else {
+      // Scaled column by column (contiguous in the column-major matrix), not row by row.
+      auto weighted =
+          ws.weighted_cost_rows.middleRows(q.low_rank ? 0 : static_cast<Index>(b) * N * nc, N * nc);
+      weighted.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
+      if (q.low_rank)
+        q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * weighted;
+      q.g.noalias() += scale * (weighted.transpose() * ws.cost_residual);
+    }
 
     // State rows (x_1 … x_N) and input rows (u_0 … u_{N−1}).
     if (ng > 0) {
@@ -259,11 +295,9 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     }
   }
   if (single) {
-    Eigen::MatrixXf& Af = ws.weighted_cost_rows_single;
-    if (Af.rows() < cost_rows || Af.cols() != k) Af.resize(cost_rows, k);
-    Af.topRows(cost_rows) = ws.weighted_cost_rows.topRows(cost_rows).cast<float>();
-    syrk_lower_add(Af.data(), cost_rows, k, Af.outerStride(), static_cast<float>(scale),
-                   ws.hessian_single.data(), ws.hessian_single.outerStride(), p.settings.threads);
+    syrk_lower_add(rows_single.data(), cost_rows, k, rows_single.outerStride(),
+                   static_cast<float>(scale), ws.hessian_single.data(),
+                   ws.hessian_single.outerStride(), p.settings.threads);
     q.H.triangularView<Eigen::Lower>() = ws.hessian_single.cast<double>();
   } else if (!q.low_rank) {
     syrk_lower_add(ws.weighted_cost_rows.data(), cost_rows, k, ws.weighted_cost_rows.outerStride(),

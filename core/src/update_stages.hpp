@@ -65,6 +65,7 @@ struct UpdateWorkspace {
   Eigen::MatrixXf hessian_single;              ///< lower triangle of H in float32 (same)
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
   Vector cost_row_weight;     ///< √w per cost row: N·|cost|
+  Vector cost_gradient_weight;  ///< √w ⊙ cost_residual (hessian_precision single): N·|cost|
   Vector cost_shift, constraint_shift, input_shift;
   Vector dx0;
   QuadraticModel quadratic;
