@@ -116,66 +116,70 @@ struct ScratchDir {
   }
 };
 
-// learner.hessian_precision "single": the float32 cost Hessian changes the QP's solution by no
-// more than a strongly convex QP's perturbation bound allows. For min ½zᵀHz + gᵀz over a fixed
-// convex set, with solutions z_d (H_d) and z_s (H_s) and H_s ⪰ μI, the optimality conditions
-// give μ|z_s − z_d|² ≤ (z_d − z_s)ᵀ(H_s − H_d)z_d, so |z_s − z_d| ≤ |(H_s − H_d) z_d| / μ; here
-// μ ≥ λ_s − |E|_F with λ_s the single run's damping and E the change of the undamped H. The
-// first update of the paper benchmark's fixture (863 bounds active), the same batch for both.
+// learner.hessian_precision "single": the float32 cost Hessian (and function-space metric G)
+// changes the QP's solution by no more than a strongly convex QP's perturbation bound allows.
+// For min ½zᵀHz + gᵀz over a fixed convex set, with solutions z_d (H_d) and z_s (H_s) and
+// H_s ⪰ μI, the optimality conditions give μ|z_s − z_d|² ≤ (z_d − z_s)ᵀ(H_s − H_d)z_d, so
+// |z_s − z_d| ≤ |(H_s − H_d) z_d| / μ. Here μ ≥ λ_d − |H_s − H_d|_F, with λ_d = ε·mean(diag H_cost)
+// the double run's Levenberg–Marquardt damping (the cost part and G are positive semidefinite).
+// The first update of the paper benchmark's fixture (863 bounds active), the same batch for both,
+// without and with the function-space damping (μ_out = 1, as configs/paper_hardware.json).
 TEST(QuadLearning, SingleHessianStepIsWithinThePerturbationBound) {
-  quad::BenchmarkConfig cfg;
-  cfg.learner.threads = 2;
-  const quad::Benchmark b = quad::make_benchmark(cfg);
-  Rng rng(0, 0), wrng(0, 1);
-  const Vector theta0 = b.policy->initial_parameters(rng);
-  std::vector<Trajectory> batch;
-  for (int i = 0; i < 4; ++i)
-    batch.push_back(b.real->rollout(*b.policy, theta0, b.task.initial_state, b.waypoints->sample(wrng),
-                                    b.task.horizon));
-  struct FirstQp {
-    Matrix H;
-    Vector g, z;
-    double damping = 0;
-  } qp[2];
-  UpdateSummary summary[2];
-  for (int k = 0; k < 2; ++k) {
-    LearnerSettings settings = cfg.learner;
-    settings.hessian_precision = k == 0 ? "double" : "single";
-    Learner learner(UpdateProblem{b.nominal, b.policy, b.task, settings, {}}, 4);
-    learner.set_qp_observer([&, k](const QpSnapshot& snap) {
-      if (snap.attempt != 0) return;
-      qp[k].H = snap.hessian;
-      qp[k].g = snap.gradient;
-      qp[k].z = snap.result.z;
-      ASSERT_EQ(snap.result.status, QpStatus::Solved);
-    });
-    Vector theta = theta0;
-    summary[k] = learner.update(batch, theta);
+  for (const double output_regularization : {0.0, 1.0}) {
+    SCOPED_TRACE("output_regularization " + std::to_string(output_regularization));
+    quad::BenchmarkConfig cfg;
+    cfg.learner.threads = 2;
+    cfg.learner.output_regularization = output_regularization;
+    const quad::Benchmark b = quad::make_benchmark(cfg);
+    Rng rng(0, 0), wrng(0, 1);
+    const Vector theta0 = b.policy->initial_parameters(rng);
+    std::vector<Trajectory> batch;
+    for (int i = 0; i < 4; ++i)
+      batch.push_back(b.real->rollout(*b.policy, theta0, b.task.initial_state,
+                                      b.waypoints->sample(wrng), b.task.horizon));
+    struct FirstQp {
+      Matrix H;
+      Vector g, z;
+    } qp[2];
+    UpdateSummary summary[2];
+    for (int k = 0; k < 2; ++k) {
+      LearnerSettings settings = cfg.learner;
+      settings.hessian_precision = k == 0 ? "double" : "single";
+      Learner learner(UpdateProblem{b.nominal, b.policy, b.task, settings, {}}, 4);
+      learner.set_qp_observer([&, k](const QpSnapshot& snap) {
+        if (snap.attempt != 0) return;
+        qp[k].H = snap.hessian;
+        qp[k].g = snap.gradient;
+        qp[k].z = snap.result.z;
+        ASSERT_EQ(snap.result.status, QpStatus::Solved);
+      });
+      Vector theta = theta0;
+      summary[k] = learner.update(batch, theta);
+    }
+    ASSERT_EQ(qp[0].H.rows(), b.policy->num_params());
+    ASSERT_EQ(qp[1].H.rows(), b.policy->num_params());
+    // The gradient stays double: M_θᵀ(√w ⊙ r) instead of (√w ⊙ M_θ)ᵀr, the same to roundoff.
+    EXPECT_LE((qp[1].g - qp[0].g).norm(), 1e-13 * qp[0].g.norm());
+    // mean(diag H_damped) = (1 + μ_out + ε)·mean(diag H_cost), since G enters scaled to H_cost's
+    // mean diagonal.
+    const double eps = cfg.learner.step_regularization;
+    const auto k = static_cast<double>(qp[0].H.rows());
+    const double damping = eps / (1.0 + output_regularization + eps) * qp[0].H.trace() / k;
+    const Matrix E = qp[1].H - qp[0].H;
+    const double mu = damping - E.norm();
+    ASSERT_GT(mu, 0.0);
+    const double bound = (E * qp[0].z).norm() / mu;
+    const double change = (qp[1].z - qp[0].z).norm();
+    std::printf("single vs double Hessian (output_regularization %g): |dH|_F/|H|_F %.3e, |dz| %.3e, "
+                "bound %.3e, |z| %.3e\n",
+                output_regularization, E.norm() / qp[0].H.norm(), change, bound, qp[0].z.norm());
+    EXPECT_GT(change, 0.0);  // the float32 path did run
+    EXPECT_LE(change, bound * (1 + 1e-6) + 1e-12 * qp[0].z.norm());
+    // …and the bound itself is small: float32 roundoff, not a different problem.
+    EXPECT_LT(E.norm(), 1e-5 * qp[0].H.norm());
+    EXPECT_LT(change, 1e-4 * qp[0].z.norm()) << "step changed by " << change << " of " << qp[0].z.norm();
+    EXPECT_EQ(summary[1].outcome, summary[0].outcome);
   }
-  ASSERT_EQ(qp[0].H.rows(), b.policy->num_params());
-  ASSERT_EQ(qp[1].H.rows(), b.policy->num_params());
-  // The gradient stays double: M_θᵀ(√w ⊙ r) instead of (√w ⊙ M_θ)ᵀr, the same to roundoff.
-  EXPECT_LE((qp[1].g - qp[0].g).norm(), 1e-13 * qp[0].g.norm());
-  // The damping ε·mean(diag H) of each run, and E = the change of the undamped cost Hessian.
-  const double eps = cfg.learner.step_regularization;
-  const auto k = static_cast<double>(qp[0].H.rows());
-  for (auto& q : qp) q.damping = eps / (1.0 + eps) * q.H.trace() / k;
-  Matrix E = qp[1].H - qp[0].H;
-  E.diagonal().array() -= qp[1].damping - qp[0].damping;
-  const double mu = qp[1].damping - E.norm();
-  ASSERT_GT(mu, 0.0);
-  const double bound = ((qp[1].H - qp[0].H) * qp[0].z).norm() / mu;
-  const double change = (qp[1].z - qp[0].z).norm();
-  std::printf("single vs double Hessian: |E|_F/|H_cost|_F %.3e, |dz| %.3e, bound %.3e, |z| %.3e\n",
-              E.norm() / (qp[0].H.norm()), change, bound, qp[0].z.norm());
-  EXPECT_GT(change, 0.0);  // the float32 path did run
-  EXPECT_LE(change, bound * (1 + 1e-6) + 1e-12 * qp[0].z.norm());
-  // …and the bound itself is small: float32 roundoff, not a different problem.
-  Matrix cost_hessian = qp[0].H;
-  cost_hessian.diagonal().array() -= qp[0].damping;
-  EXPECT_LT(E.norm(), 1e-5 * cost_hessian.norm());
-  EXPECT_LT(change, 1e-4 * qp[0].z.norm()) << "step changed by " << change << " of " << qp[0].z.norm();
-  EXPECT_EQ(summary[1].outcome, summary[0].outcome);
 }
 
 TEST(QuadLearning, ResumeEqualsUninterruptedRun) {

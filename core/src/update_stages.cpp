@@ -381,7 +381,25 @@ void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
   const double curvature = H.diagonal().mean();
-  if (p.settings.output_regularization > 0) {
+  if (p.settings.output_regularization > 0 && p.settings.hessian_precision == "single") {
+    // G in float32 as H's cost part (in ws.hessian_single, free once H is widened); only its
+    // lower triangle is formed and added, then H is mirrored.
+    const Index S = output_jacobians(p, batch, theta, ws);
+    const Index k = H.rows();
+    Eigen::MatrixXf& jacobians = ws.output_jacobians_single;
+    jacobians = ws.output_jacobians.cast<float>();
+    Eigen::MatrixXf& metric = ws.hessian_single;
+    metric.setZero(k, k);
+    syrk_lower_add(jacobians.data(), jacobians.rows(), k, jacobians.outerStride(),
+                   1.0f / static_cast<float>(S), metric.data(), metric.outerStride(),
+                   p.settings.threads);
+    const double g_scale = metric.diagonal().cast<double>().mean();
+    if (g_scale > 0) {
+      const double weight = p.settings.output_regularization * curvature / g_scale;
+      H.triangularView<Eigen::Lower>() += weight * metric.cast<double>();
+      H.triangularView<Eigen::StrictlyUpper>() = H.transpose();
+    }
+  } else if (p.settings.output_regularization > 0) {
     output_metric(p, batch, theta, ws);
     const double g_scale = ws.output_metric.diagonal().mean();
     if (g_scale > 0) H += (p.settings.output_regularization * curvature / g_scale) * ws.output_metric;

@@ -73,6 +73,7 @@ struct UpdateWorkspace {
   Matrix output_jacobians;    ///< stacked ∂h/∂θ at the sampled (state, reference) pairs
   const OutputAnchors* anchors = nullptr;  ///< the current update's anchors (null: none)
   Matrix output_metric;       ///< G, k × k
+  Eigen::MatrixXf output_jacobians_single;  ///< output_jacobians in float32 (hessian_precision single)
   std::vector<PolicyScratch> thread_scratch;  ///< one per OpenMP thread
   // QP and step.
   QpSolver qp;  ///< set up once per update with qp_hessian and quadratic.g (borrowed)
