@@ -30,7 +30,11 @@ std::string config_error(const std::string& text) {
 
 TEST(Config, PaperConfigHoldsTheSpecDefaults) {
   const auto loaded = quad::load_config(std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_sim.json");
-  EXPECT_EQ(quad::config_to_json(loaded), quad::config_to_json(quad::BenchmarkConfig{}));
+  // The spec's numbers, and one setting the spec does not pin: the float32 cost Hessian
+  // (docs/algorithm.md, "Hessian precision"), which the shipped paper configs use for speed.
+  quad::BenchmarkConfig expected;
+  expected.learner.hessian_precision = "single";
+  EXPECT_EQ(quad::config_to_json(loaded), quad::config_to_json(expected));
   EXPECT_EQ(loaded.trial.updates, 25);
   EXPECT_EQ(loaded.trial.batch_size, 4);
   EXPECT_EQ(loaded.trial.test_references, 50);
