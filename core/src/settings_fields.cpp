@@ -105,7 +105,7 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
       {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters)",
        +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
-      {"hessian_precision", "", "precision of the dense form's cost Hessian products: double, or single (float32, about 2× faster, H within ~1e-6 relative)",
+      {"hessian_precision", "", "precision of the dense form's Hessian products (the cost part and the function-space metric G): double, or single (float32, about 2× faster, H within ~1e-6 relative)",
        +[](S& s) -> std::string& { return s.hessian_precision; }, Range{}, {"double", "single"}},
       {"output_anchor_batches", "", "function-space damping also at the measured states of up to this many earlier batches, each with its own reference (0: this batch only)",
        +[](S& s) -> int& { return s.output_anchor_batches; }, Range{0, 1000000}},
