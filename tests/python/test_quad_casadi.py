@@ -182,13 +182,16 @@ def test_rollouts_of_a_fixed_policy_agree_over_the_horizon(problem, casadi_fa, b
 def test_short_training_gives_the_same_learning_results(problem, casadi_fa, tmp_path):
     task, kwargs = qc.benchmark_training(problem)
     kwargs.update(updates=2, test_count=4, threads=1)
+    # The models are compared to roundoff, so the cost Hessian is double here: the config's
+    # float32 Hessian would round 1e-15 differences in M_θ to a float32 ulp now and then.
+    kwargs["learner"]["hessian_precision"] = "double"
     runs = {name: hygipo.train_system(model, problem["policy"], problem["real"], task,
                                       str(tmp_path / name), **kwargs)
             for name, model in (("native", problem["nominal"]), ("casadi", casadi_fa))}
     # The CLI's own code path (hygipo train) on the same config: train_system with the native
     # model is that same experiment.
     cli = hygipo.train(CONFIG, str(tmp_path / "cli"), trials=1, updates=2, threads=1,
-                       overrides=["experiment.test_waypoints=4"])
+                       overrides=["experiment.test_waypoints=4", "learner.hessian_precision=double"])
     th_n, th_c = (runs[k]["final_policies"][0] for k in ("native", "casadi"))
     np.testing.assert_array_equal(cli["final_policies"][0], th_n)
     assert cli["summary"]["evaluations"] == runs["native"]["summary"]["evaluations"]
