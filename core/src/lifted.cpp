@@ -15,6 +15,12 @@ double seconds_since(Clock::time_point t0) {
 void resize_if_needed(Matrix& M, Index rows, Index cols) {
   if (M.rows() != rows || M.cols() != cols) M.resize(rows, cols);
 }
+/// out(first … first + rows − 1, j) ← stage(0 … rows − 1, j) for every column j.
+void flush_stage(const Matrix& stage, Index rows, Matrix& out, Index first) {
+  if (rows == 0) return;
+  for (Index j = 0; j < out.cols(); ++j)
+    detail::copy_streaming(stage.data() + j * stage.rows(), out.data() + j * out.rows() + first, rows);
+}
 }  // namespace
 
 SensitivityRows SensitivityRows::for_task(const TaskSpec& task) {
@@ -105,13 +111,14 @@ LinearizationTimings Linearizer::compute(const Trajectory& traj, const Vector& t
       recursion_step_reference(t, ws);
     if (s == S - 1 || t == N - 1) {  // flush steps t − s … t
       const Index first = t - s, steps = s + 1;
-      out.input_theta.middleRows(first * ni, steps * ni) = ws.stage_input.topRows(steps * ni);
-      out.cost_theta.middleRows(first * nc, steps * nc) = ws.stage_cost.topRows(steps * nc);
-      out.constraint_theta.middleRows(first * ng, steps * ng) = ws.stage_constraint.topRows(steps * ng);
+      flush_stage(ws.stage_input, steps * ni, out.input_theta, first * ni);
+      flush_stage(ws.stage_cost, steps * nc, out.cost_theta, first * nc);
+      flush_stage(ws.stage_constraint, steps * ng, out.constraint_theta, first * ng);
     }
     ws.mx_prev.swap(ws.mx_next);
     timings.recursion_seconds += seconds_since(t0);
   }
+  detail::finish_streaming_copies();
   return timings;
 }
 

@@ -14,6 +14,8 @@
 #include <immintrin.h>
 #endif
 
+#include <cstdint>
+
 #include "hygipo/types.hpp"
 
 namespace hygipo::detail {
@@ -121,5 +123,34 @@ inline void lifted_columns(Index rows, const double* C, int n, int m, double* X,
 inline void lifted_columns(Index, const double*, int, int, double*, const double*, Index,
                            Index) {}
 #endif
+
+/// dst[0 … count) ← src[0 … count). With AVX2/AVX-512 and a vector-aligned dst, by streaming
+/// (non-temporal) stores: the lifted outputs are tens of MB, written once and next read after
+/// the whole batch, so write-allocating their lines would only read them from memory first and
+/// evict the workspace. The caller issues finish_streaming_copies() before the data is read
+/// by another thread.
+inline void copy_streaming(const double* src, double* dst, Index count) {
+  Index i = 0;
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+  constexpr auto bytes = static_cast<std::uintptr_t>(Packet::width * sizeof(double));
+  if (reinterpret_cast<std::uintptr_t>(dst) % bytes == 0) {
+    for (; i + Packet::width <= count; i += Packet::width) {
+#if defined(__AVX512F__)
+      _mm512_stream_pd(dst + i, _mm512_loadu_pd(src + i));
+#else
+      _mm256_stream_pd(dst + i, _mm256_loadu_pd(src + i));
+#endif
+    }
+  }
+#endif
+  for (; i < count; ++i) dst[i] = src[i];
+}
+
+/// Orders the streaming stores before any later store (and so before the data is handed on).
+inline void finish_streaming_copies() {
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
+  _mm_sfence();
+#endif
+}
 
 }  // namespace hygipo::detail

@@ -44,8 +44,9 @@ class LinearizationWorkspace {
   Matrix mx_prev, mx_next;  // n × n
   Matrix n_theta;           // m × k
   /// Row staging of the θ-columns of the lifted matrices: kLiftedStageSteps steps of selected
-  /// rows are gathered here (L2-resident) and copied to the (N·rows) × k outputs as one block,
-  /// so that each cache line of an output column is written once, not once per row.
+  /// rows are gathered here (L2-resident) and copied to the (N·rows) × k outputs as one block
+  /// (by streaming stores where aligned), so that each cache line of an output column is
+  /// written once, not once per row.
   Matrix stage_cost, stage_constraint, stage_input;
   /// Blocked recursion (RecursionKernel::blocked): the θ-columns as one padded matrix, rows
   /// 0 … n−1 = M_θ, rows n … n+|in|−1 = the kept rows of N_θ of the same step, then zeros;
