@@ -35,10 +35,12 @@ TEST(AllocationCounter, CountsEigenAndStdAllocations) {
 void expect_allocation_free_updates(int threads, double output_regularization,
                                     const std::string& qp_form,
                                     const std::string& hessian_precision = "double",
-                                    const std::string& residual_correction = "none") {
+                                    const std::string& residual_correction = "none",
+                                    int command_substeps = 1) {
   use_single_threaded_blas();
   quad::BenchmarkConfig cfg;
   cfg.task.horizon = 60;
+  cfg.command_substeps = command_substeps;  // > 1: f_A is a HeldInputModel
   cfg.learner.output_regularization = output_regularization;
   cfg.learner.threads = threads;
   // 840 rows on 1859 parameters: "auto" would take the low-rank form; both forms are tested.
@@ -79,6 +81,10 @@ TEST(UpdateAllocations, SteadyStateSingleHessianUpdateDoesNotAllocateTwoThreads)
 TEST(UpdateAllocations, SteadyStateUpdateWithResidualCorrectionDoesNotAllocate) {
   expect_allocation_free_updates(2, 1.0, "dense", "double", "increment_scale");
   expect_allocation_free_updates(1, 1.0, "low_rank", "double", "affine");
+}
+// paper_hardware's f_A: four controller steps per command (HeldInputModel).
+TEST(UpdateAllocations, SteadyStateUpdateWithHeldCommandsDoesNotAllocate) {
+  expect_allocation_free_updates(2, 1.0, "dense", "single", "none", 4);
 }
 TEST(UpdateAllocations, SteadyStateLowRankUpdateDoesNotAllocateOneThread) {
   expect_allocation_free_updates(1, 1.0, "low_rank");

@@ -33,6 +33,11 @@ double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
+/// LearnerSettings::hessian_precision is "single".
+bool single_precision_products(const LearnerSettings& settings) {
+  return settings.hessian_precision == "single";
+}
+
 PolicyScratch make_scratch(const Policy& policy) {
   PolicyScratch s;
   s.data = policy.make_data();
@@ -118,7 +123,7 @@ UpdateWorkspace::UpdateWorkspace(const UpdateProblem& p, int max_batch_size)
     quadratic.H.setZero(k, k);
     const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
     const Index batch_cost_rows = static_cast<Index>(max_batch_size) * p.task.horizon * cost_states;
-    if (p.settings.hessian_precision == "single") {
+    if (single_precision_products(p.settings)) {
       hessian_single.setZero(k, k);
       weighted_cost_rows_single.resize(batch_cost_rows, k);
     } else {
@@ -220,7 +225,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
   // low-rank form: one rollout's rows at a time (q.rows holds them all).
   // Single precision: the float32 rows only (written straight from M_θ, below).
-  const bool single = !q.low_rank && p.settings.hessian_precision == "single";
+  const bool single = !q.low_rank && single_precision_products(p.settings);
   const Index weighted_needed = single ? 0 : q.low_rank ? N * nc : cost_rows;
   if (weighted_needed > 0 &&
       (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k))
@@ -381,7 +386,7 @@ void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
   const double curvature = H.diagonal().mean();
-  if (p.settings.output_regularization > 0 && p.settings.hessian_precision == "single") {
+  if (p.settings.output_regularization > 0 && single_precision_products(p.settings)) {
     // G in float32 as H's cost part (in ws.hessian_single, free once H is widened); only its
     // lower triangle is formed and added, then H is mirrored.
     const Index S = output_jacobians(p, batch, theta, ws);

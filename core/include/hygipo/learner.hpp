@@ -47,9 +47,10 @@ struct LearnerSettings {
   /// "auto" (low-rank when the cost and damping rows number at most the parameters;
   /// docs/algorithm.md, "Low-rank form").
   std::string qp_form = "auto";
-  /// Precision of the dense form's cost Hessian H = (2/B) Σ JᵀJ: "double", or "single" (the
-  /// products in float32 at about twice the rate, H then differs by about √(N·|cost|)·2⁻²⁴
-  /// relative to √(H_ii H_jj); gradient, damping and QP stay double; docs/algorithm.md).
+  /// Precision of the dense form's Hessian products, the cost part H = (2/B) Σ JᵀJ and the
+  /// function-space metric G: "double", or "single" (the products in float32 at about twice
+  /// the rate, H then differs by about √(N·|cost|)·2⁻²⁴ relative to √(H_ii H_jj); gradient,
+  /// damping weights and QP stay double; docs/algorithm.md).
   std::string hessian_precision = "double";
   /// Function-space damping also at the measured states of up to this many earlier batches,
   /// each state with its own rollout's reference (OutputAnchors), so that a step keeps the
