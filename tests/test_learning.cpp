@@ -182,6 +182,40 @@ TEST(QuadLearning, SingleHessianStepIsWithinThePerturbationBound) {
   }
 }
 
+// With a damping far below the float32 roundoff of H (ε = 1e-8, and fewer cost rows than
+// parameters, so H's null space is only the damping), the float32 H is not positive definite.
+// The learner then rebuilds that update's H in double: the update equals the double run's
+// bitwise, and says so.
+TEST(QuadLearning, IndefiniteSingleHessianIsRebuiltInDouble) {
+  quad::BenchmarkConfig cfg;
+  cfg.task.horizon = 60;  // 720 cost rows on 1859 parameters
+  cfg.learner.threads = 2;
+  cfg.learner.qp_form = "dense";
+  cfg.learner.step_regularization = 1e-8;
+  const quad::Benchmark b = quad::make_benchmark(cfg);
+  Rng rng(3, 0), wrng(3, 1);
+  const Vector theta0 = b.policy->initial_parameters(rng);
+  std::vector<Trajectory> batch;
+  for (int i = 0; i < 4; ++i)
+    batch.push_back(b.real->rollout(*b.policy, theta0, b.task.initial_state, b.waypoints->sample(wrng),
+                                    b.task.horizon));
+  Vector theta[2] = {theta0, theta0};
+  UpdateSummary summary[2];
+  for (int k = 0; k < 2; ++k) {
+    LearnerSettings settings = cfg.learner;
+    settings.hessian_precision = k == 0 ? "double" : "single";
+    Learner learner(UpdateProblem{b.nominal, b.policy, b.task, settings, {}}, 4);
+    summary[k] = learner.update(batch, theta[k]);
+  }
+  EXPECT_FALSE(summary[0].hessian_rebuilt_in_double);
+  EXPECT_TRUE(summary[1].hessian_rebuilt_in_double);
+  ASSERT_FALSE(summary[1].attempts.empty());
+  EXPECT_EQ(summary[1].attempts.front().qp_status, QpStatus::Solved);
+  EXPECT_EQ(summary[1].outcome, summary[0].outcome);
+  EXPECT_EQ(theta[1], theta[0]);
+  EXPECT_NE(theta[0], theta0);
+}
+
 TEST(QuadLearning, ResumeEqualsUninterruptedRun) {
   const ScratchDir scratch("resume");
   const fs::path& base = scratch.base;

@@ -175,6 +175,18 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g, problem_.settings.threads);
   else
     ws.qp.setup(ws.qp_hessian, ws.quadratic.g, problem_.settings.threads);
+  if (!low_rank && ws.quadratic.single_precision && !ws.qp.factored() &&
+      ws.qp_hessian.allFinite() && ws.quadratic.g.allFinite()) {
+    // The float32 products' roundoff outweighed the damping and left H indefinite (a tiny
+    // learner.step_regularization): this update's H is rebuilt from the same lifted matrices
+    // in double, as with hessian_precision "double".
+    const auto t_rebuild = Clock::now();
+    detail::build_quadratic(problem_, linearizer_, batch, ws, /*allow_single=*/false);
+    detail::add_damping(problem_, batch, theta, ws);
+    rec.qp_build_seconds += seconds_since(t_rebuild);
+    rec.hessian_rebuilt_in_double = true;
+    ws.qp.setup(ws.qp_hessian, ws.quadratic.g, problem_.settings.threads);
+  }
   const double setup_seconds = seconds_since(t0);
   rec.qp_solve_seconds += setup_seconds;
   rec.measured_cost = ws.quadratic.c0;

@@ -126,6 +126,8 @@ void QpSolver::setup(const Matrix& H, const Vector& g, int threads) {
   impl_->setup(H, g, std::max(1, threads));
 }
 
+bool QpSolver::factored() const { return impl_->finite && impl_->factored; }
+
 QpResult QpSolver::solve(const Vector& lb, const Vector& ub, const std::vector<RowBlock>& blocks,
                          const QpSettings& settings) {
   QpResult res;

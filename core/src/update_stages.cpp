@@ -208,7 +208,7 @@ void weighted_rows_single(const Matrix& cost_theta, UpdateWorkspace& ws, double 
 }  // namespace
 
 void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
-                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws) {
+                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws, bool allow_single) {
   const auto B = static_cast<int>(batch.size());
   const TaskSpec& task = p.task;
   const SensitivityRows& rows = linearizer.rows();
@@ -225,7 +225,8 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
   // low-rank form: one rollout's rows at a time (q.rows holds them all).
   // Single precision: the float32 rows only (written straight from M_θ, below).
-  const bool single = !q.low_rank && single_precision_products(p.settings);
+  const bool single = allow_single && !q.low_rank && single_precision_products(p.settings);
+  q.single_precision = single;
   const Index weighted_needed = single ? 0 : q.low_rank ? N * nc : cost_rows;
   if (weighted_needed > 0 &&
       (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k))
@@ -386,7 +387,7 @@ void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
   const double curvature = H.diagonal().mean();
-  if (p.settings.output_regularization > 0 && single_precision_products(p.settings)) {
+  if (p.settings.output_regularization > 0 && ws.quadratic.single_precision) {
     // G in float32 as H's cost part (in ws.hessian_single, free once H is widened); only its
     // lower triangle is formed and added, then H is mirrored.
     const Index S = output_jacobians(p, batch, theta, ws);

@@ -24,6 +24,7 @@ struct PolicyScratch {
 /// `rows` (√(2/B)·√w ⊙ M_θ, stacked over the batch); H is then never formed.
 struct QuadraticModel {
   bool low_rank = false;
+  bool single_precision = false;  ///< dense form: H's products ran in float32
   Matrix H;     ///< dense form: k × k, full (both triangles); allocated at the first dense update
   Matrix rows;  ///< low-rank form: the cost rows, then the function-space damping rows
   Index cost_rows = 0;
@@ -89,10 +90,13 @@ struct UpdateWorkspace {
 void linearize_batch(const UpdateProblem& p, const Linearizer& linearizer,
                      const std::vector<Trajectory>& batch, const Vector& theta,
                      UpdateWorkspace& ws, UpdateSummary& summary);
-/// Builds ws.quadratic from the lifted matrices (which it does not change).
+/// Builds ws.quadratic from the lifted matrices (which it does not change). `allow_single`
+/// false: double products whatever LearnerSettings::hessian_precision says.
 void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
-                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws);
-/// Adds the function-space and Levenberg–Marquardt damping to ws.quadratic.H.
+                     const std::vector<Trajectory>& batch, UpdateWorkspace& ws,
+                     bool allow_single = true);
+/// Adds the function-space and Levenberg–Marquardt damping to ws.quadratic.H (G in the
+/// precision build_quadratic used).
 void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
                  const Vector& theta, UpdateWorkspace& ws);
 /// Mean cost of the hybrid rollouts at θ_new and the worst hybrid state-bound violation.

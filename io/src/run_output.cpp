@@ -563,6 +563,7 @@ std::string describe_update(const IterationMetrics& m) {
   if (m.batch_diverged > 0) s += "; " + std::to_string(m.batch_diverged) + " diverged rollout(s)";
   if (m.batch_failed > 0)
     s += "; " + std::to_string(m.batch_failed) + " rollout(s) not delivered (first: " + m.delivery_failure + ")";
+  if (u.hessian_rebuilt_in_double) s += "; float32 H not positive definite, rebuilt in double";
   return s;
 }
 

@@ -165,6 +165,8 @@ class QpSolver {
   /// The factorization runs on `threads` threads over fixed panels (the same factor, bitwise,
   /// for any thread count).
   void setup(const Matrix& H, const Vector& g, int threads = 1);
+  /// Whether the last setup() factored H (finite data, positive definite to working accuracy).
+  bool factored() const;
 
   /// Solves the QP with the box lb ≤ z ≤ ub and the rows of `blocks`, writing into `out`
   /// (every field is overwritten; its vectors keep their storage when the sizes match).

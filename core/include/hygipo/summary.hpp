@@ -98,6 +98,9 @@ struct UpdateSummary {
          qp_solve_seconds = 0, check_seconds = 0, total_seconds = 0;
   /// The QP was solved in its low-rank form (learner.qp_form); not stored in checkpoints.
   bool low_rank_qp = false;
+  /// hessian_precision "single": the float32 H was not positive definite, so this update's H
+  /// was rebuilt in double (reported in the progress line; not stored in checkpoints).
+  bool hessian_rebuilt_in_double = false;
   /// With learner.residual_correction: the share of the batch's centred one-step residuals
   /// that the fitted correction leaves unexplained (1: it explains nothing); 0 when off.
   double residual_unexplained = 0;
