@@ -175,6 +175,7 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     ws.low_rank_qp.setup(ws.quadratic.rows, ws.damping, ws.quadratic.g, problem_.settings.threads);
   else
     ws.qp.setup(ws.qp_hessian, ws.quadratic.g, problem_.settings.threads);
+  double rebuild_seconds = 0;
   if (!low_rank && ws.quadratic.single_precision && !ws.qp.factored() &&
       ws.qp_hessian.allFinite() && ws.quadratic.g.allFinite()) {
     // The float32 products' roundoff outweighed the damping and left H indefinite (a tiny
@@ -183,11 +184,12 @@ void Learner::update(const std::vector<Trajectory>& batch, Vector& theta, Update
     const auto t_rebuild = Clock::now();
     detail::build_quadratic(problem_, linearizer_, batch, ws, /*allow_single=*/false);
     detail::add_damping(problem_, batch, theta, ws);
-    rec.qp_build_seconds += seconds_since(t_rebuild);
+    rebuild_seconds = seconds_since(t_rebuild);
+    rec.qp_build_seconds += rebuild_seconds;
     rec.hessian_rebuilt_in_double = true;
     ws.qp.setup(ws.qp_hessian, ws.quadratic.g, problem_.settings.threads);
   }
-  const double setup_seconds = seconds_since(t0);
+  const double setup_seconds = seconds_since(t0) - rebuild_seconds;
   rec.qp_solve_seconds += setup_seconds;
   rec.measured_cost = ws.quadratic.c0;
   // The check's own value at θ̂ = 0. It equals q(0) when the measured start is the task's; with
