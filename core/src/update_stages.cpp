@@ -362,6 +362,20 @@ void output_metric(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   syrk_lower_add(ws.output_jacobians, 1.0 / static_cast<double>(S), ws.output_metric, threads);
   ws.output_metric.triangularView<Eigen::StrictlyUpper>() = ws.output_metric.transpose();
 }
+
+/// The lower triangle of G in float32, in ws.hessian_single (free once the cost part of H has
+/// been widened): the same pairs and float32 panels as the cost Hessian.
+void output_metric_single(const UpdateProblem& p, const std::vector<Trajectory>& batch,
+                          const Vector& theta, UpdateWorkspace& ws) {
+  const Index S = output_jacobians(p, batch, theta, ws);
+  const int k = p.policy->num_params();
+  Eigen::MatrixXf& jacobians = ws.output_jacobians_single;
+  jacobians = ws.output_jacobians.cast<float>();
+  ws.hessian_single.setZero(k, k);
+  syrk_lower_add(jacobians.data(), jacobians.rows(), k, jacobians.outerStride(),
+                 1.0f / static_cast<float>(S), ws.hessian_single.data(),
+                 ws.hessian_single.outerStride(), p.settings.threads);
+}
 }  // namespace
 
 void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
@@ -387,28 +401,25 @@ void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
   const double curvature = H.diagonal().mean();
-  if (p.settings.output_regularization > 0 && ws.quadratic.single_precision) {
-    // G in float32 as H's cost part (in ws.hessian_single, free once H is widened); only its
-    // lower triangle is formed and added, then H is mirrored.
-    const Index S = output_jacobians(p, batch, theta, ws);
-    const Index k = H.rows();
-    Eigen::MatrixXf& jacobians = ws.output_jacobians_single;
-    jacobians = ws.output_jacobians.cast<float>();
-    Eigen::MatrixXf& metric = ws.hessian_single;
-    metric.setZero(k, k);
-    syrk_lower_add(jacobians.data(), jacobians.rows(), k, jacobians.outerStride(),
-                   1.0f / static_cast<float>(S), metric.data(), metric.outerStride(),
-                   p.settings.threads);
-    const double g_scale = metric.diagonal().cast<double>().mean();
+  if (p.settings.output_regularization > 0) {
+    // G enters scaled to the cost part's mean diagonal. In single precision only its lower
+    // triangle is formed (in float32) and added, then H is mirrored.
+    const bool single = ws.quadratic.single_precision;
+    if (single)
+      output_metric_single(p, batch, theta, ws);
+    else
+      output_metric(p, batch, theta, ws);
+    const double g_scale = single ? ws.hessian_single.diagonal().cast<double>().mean()
+                                  : ws.output_metric.diagonal().mean();
     if (g_scale > 0) {
       const double weight = p.settings.output_regularization * curvature / g_scale;
-      H.triangularView<Eigen::Lower>() += weight * metric.cast<double>();
-      H.triangularView<Eigen::StrictlyUpper>() = H.transpose();
+      if (single) {
+        H.triangularView<Eigen::Lower>() += weight * ws.hessian_single.cast<double>();
+        H.triangularView<Eigen::StrictlyUpper>() = H.transpose();
+      } else {
+        H += weight * ws.output_metric;
+      }
     }
-  } else if (p.settings.output_regularization > 0) {
-    output_metric(p, batch, theta, ws);
-    const double g_scale = ws.output_metric.diagonal().mean();
-    if (g_scale > 0) H += (p.settings.output_regularization * curvature / g_scale) * ws.output_metric;
   }
   H.diagonal().array() += p.settings.step_regularization * curvature;
 }

@@ -63,7 +63,7 @@ struct UpdateWorkspace {
   /// over all of them: a depth of B·N·|cost| keeps the k × k update of H memory-cheap).
   Matrix weighted_cost_rows;
   Eigen::MatrixXf weighted_cost_rows_single;  ///< the same in float32 (hessian_precision single)
-  Eigen::MatrixXf hessian_single;              ///< lower triangle of H in float32 (same)
+  Eigen::MatrixXf hessian_single;  ///< lower triangle of H in float32 (same), then of G (add_damping)
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
   Vector cost_row_weight;     ///< √w per cost row: N·|cost|
   Vector cost_gradient_weight;  ///< √w ⊙ cost_residual (hessian_precision single): N·|cost|

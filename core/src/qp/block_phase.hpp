@@ -68,8 +68,8 @@ struct BlockPhaseInput {
 /// Block phase for problems with much of the box active: PDAS decides the bounds (many at
 /// once) and, at each of its iterations, which rows of the working set W hold (W's rows are
 /// inequalities of the PDAS problem); an outer loop adds the most violated rows to W
-/// (kRowsPerRound at a time) until none is violated. W only grows. Starts from `warm` when given, else from the unconstrained
-/// minimiser clipped to the box. Returns None with `res` filled when it ends at a KKT point of
+/// (kRowsPerRound at a time) until none is violated. W only grows. Starts from `warm` when
+/// given, else from the unconstrained minimiser clipped to the box. Returns None with `res` filled when it ends at a KKT point of
 /// the full problem; otherwise why it stopped, with `last` holding its last restricted KKT
 /// point (if any).
 QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Vector& lb,
