@@ -222,6 +222,37 @@ void BM_LiftedRecursion(benchmark::State& state) {
 }
 BENCHMARK(BM_LiftedRecursion)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
 
+/// f_A's linearization alone (x_next, A, B of the quadcopter's RK4 step by forward-mode AD)
+/// at 256 states of a training rollout, argument = command substeps (1: paper_sim's f_A, 4:
+/// paper_hardware's HeldInputModel, which composes 4 substep Jacobians). `s_per_call` is
+/// the time of one linearize call.
+void BM_NominalLinearize(benchmark::State& state) {
+  quad::BenchmarkConfig config;
+  config.command_substeps = static_cast<int>(state.range(0));
+  const quad::Benchmark bench = quad::make_benchmark(config);
+  Rng rng(0, 0), wrng(0, 1);
+  const Vector theta = bench.policy->initial_parameters(rng);
+  const Trajectory tr = bench.real->rollout(*bench.policy, theta, bench.task.initial_state,
+                                            bench.waypoints->sample(wrng), bench.task.horizon);
+  const NominalModel& fa = *bench.nominal;
+  const int n = fa.state_dim(), m = fa.input_dim();
+  const Index points = std::min<Index>(256, tr.inputs.cols());
+  Vector x_next(n);
+  Matrix A(n, n), B(n, m);
+  double sink = 0;
+  for (auto _ : state) {
+    for (Index t = 0; t < points; ++t) {
+      fa.linearize(tr.states.col(t), tr.inputs.col(t), x_next, A, B);
+      sink += A(0, 0) + B(n - 1, m - 1);
+    }
+    benchmark::DoNotOptimize(sink);
+  }
+  state.counters["s_per_call"] = benchmark::Counter(
+      static_cast<double>(points) * static_cast<double>(state.iterations()),
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_NominalLinearize)->Arg(1)->Arg(4)->Unit(benchmark::kMicrosecond)->UseRealTime()->MinTime(1);
+
 /// The dense form's two k × k kernels alone at the paper's size, as floors for the update's
 /// QP build and setup: H = AᵀA over the batch's 4 · 400 · 3 = 4800 cost rows (syrk_lower_add,
 /// k = 1859, `gflops` = k²·rows / time) and the Cholesky factor of that H (plus I), with 1 and
