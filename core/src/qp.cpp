@@ -13,6 +13,7 @@
 #include "qp/dual_active_set.hpp"
 #include "qp/row_candidates.hpp"
 #include "qp/subset_cholesky.hpp"
+#include "symmetric_passes.hpp"
 
 namespace hygipo {
 
@@ -63,6 +64,25 @@ QpStatus status_of(QpFailure f) {
 
 using namespace qp_detail;
 
+namespace {
+/// dst's lower triangle ← src's (dst sized n × n, no reallocation after the first call) in one
+/// pass that also checks every entry of src, both triangles, for finiteness: the factor's
+/// strict upper triangle is never read. False (dst then unspecified) when src is not finite.
+/// `chunk_finite` is the caller's storage for the chunks' verdicts.
+bool copy_lower_if_finite(const Matrix& src, Matrix& dst, int threads,
+                          std::vector<char>& chunk_finite) {
+  const Index n = src.rows();
+  if (dst.rows() != n || dst.cols() != n) dst.resize(n, n);
+  chunk_finite.assign(static_cast<size_t>(n / detail::kSymmetricPassChunk + 1), 1);
+  detail::for_column_chunks(n, threads, [&](Index j0, Index j1) {
+    bool ok = src.middleCols(j0, j1 - j0).allFinite();
+    for (Index j = j0; j < j1; ++j) dst.col(j).tail(n - j) = src.col(j).tail(n - j);
+    chunk_finite[static_cast<size_t>(j0 / detail::kSymmetricPassChunk)] = ok;
+  });
+  return std::all_of(chunk_finite.begin(), chunk_finite.end(), [](char c) { return c != 0; });
+}
+}  // namespace
+
 struct QpSolver::Impl {
   const Matrix* H = nullptr;  // borrowed from setup()
   const Vector* g = nullptr;
@@ -83,6 +103,7 @@ struct QpSolver::Impl {
   Vector no_multipliers;
   std::vector<char> is_free;
   std::vector<Index> free_sorted;
+  std::vector<char> chunk_finite;  // setup's finiteness verdict per column chunk of H
 
   void setup(const Matrix& H_, const Vector& g_, int threads) {
     H = &H_;
@@ -90,10 +111,9 @@ struct QpSolver::Impl {
     warm.valid = false;
     block_workspace.candidates.set_threads(threads);
     exact_workspace.candidates.set_threads(threads);
-    finite = H_.allFinite() && g_.allFinite();
     factored = false;
+    finite = g_.allFinite() && copy_lower_if_finite(H_, factor, threads, chunk_finite);
     if (!finite) return;
-    factor = H_;  // same size after the first setup: no reallocation
     factored = cholesky_lower_in_place(factor.data(), factor.rows(), factor.outerStride(), threads);
     if (factored) {
       // z_u = −(LLᵀ)⁻¹g = −L⁻ᵀ(L⁻¹g), solved in place.

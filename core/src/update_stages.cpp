@@ -1,6 +1,7 @@
 #include "update_stages.hpp"
 
 #include "parallel.hpp"
+#include "symmetric_passes.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -304,12 +305,14 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     syrk_lower_add(rows_single.data(), cost_rows, k, rows_single.outerStride(),
                    static_cast<float>(scale), ws.hessian_single.data(),
                    ws.hessian_single.outerStride(), p.settings.threads);
-    q.H.triangularView<Eigen::Lower>() = ws.hessian_single.cast<double>();
+    const Eigen::MatrixXf& widened = ws.hessian_single;
+    assign_lower(q.H, p.settings.threads,
+                 [&](Index i, Index j) { return static_cast<double>(widened(i, j)); });
   } else if (!q.low_rank) {
     syrk_lower_add(ws.weighted_cost_rows.data(), cost_rows, k, ws.weighted_cost_rows.outerStride(),
                    scale, q.H.data(), q.H.outerStride(), p.settings.threads);
   }
-  if (!q.low_rank) q.H.triangularView<Eigen::StrictlyUpper>() = q.H.transpose();
+  if (!q.low_rank) mirror_lower_to_upper(q.H, p.settings.threads);
 }
 
 namespace {
@@ -396,31 +399,42 @@ void add_damping(const UpdateProblem& p, const std::vector<Trajectory>& batch,
     ws.damping.setConstant(k, p.settings.step_regularization * curvature);
     return;
   }
+  const Matrix& H_cost = ws.quadratic.H;
   Matrix& H = ws.qp_hessian;
-  H = ws.quadratic.H;
+  const Index k = H_cost.rows();
+  if (H.rows() != k || H.cols() != k) H.resize(k, k);
+  const int threads = p.settings.threads;
   // Levenberg–Marquardt damping ½·ε·mean(diag H)·|θ̂|²: H = MᵀQM is numerically of low rank
   // (a few dozen directions), so without it the step is not unique in the null space.
-  const double curvature = H.diagonal().mean();
+  const double curvature = H_cost.diagonal().mean();
+  // H = H_cost + weight·G: the lower triangle in one pass, then mirrored. G enters scaled to
+  // the cost part's mean diagonal; in single precision only its lower triangle is formed (in
+  // float32).
+  double weight = 0;
+  bool with_metric = false, single = false;
   if (p.settings.output_regularization > 0) {
-    // G enters scaled to the cost part's mean diagonal. In single precision only its lower
-    // triangle is formed (in float32) and added, then H is mirrored.
-    const bool single = ws.quadratic.single_precision;
+    single = ws.quadratic.single_precision;
     if (single)
       output_metric_single(p, batch, theta, ws);
     else
       output_metric(p, batch, theta, ws);
     const double g_scale = single ? ws.hessian_single.diagonal().cast<double>().mean()
                                   : ws.output_metric.diagonal().mean();
-    if (g_scale > 0) {
-      const double weight = p.settings.output_regularization * curvature / g_scale;
-      if (single) {
-        H.triangularView<Eigen::Lower>() += weight * ws.hessian_single.cast<double>();
-        H.triangularView<Eigen::StrictlyUpper>() = H.transpose();
-      } else {
-        H += weight * ws.output_metric;
-      }
-    }
+    with_metric = g_scale > 0;
+    if (with_metric) weight = p.settings.output_regularization * curvature / g_scale;
   }
+  if (!with_metric) {
+    assign_lower(H, threads, [&](Index i, Index j) { return H_cost(i, j); });
+  } else if (single) {
+    const Eigen::MatrixXf& G = ws.hessian_single;
+    assign_lower(H, threads, [&](Index i, Index j) {
+      return H_cost(i, j) + weight * static_cast<double>(G(i, j));
+    });
+  } else {
+    const Matrix& G = ws.output_metric;
+    assign_lower(H, threads, [&](Index i, Index j) { return H_cost(i, j) + weight * G(i, j); });
+  }
+  mirror_lower_to_upper(H, threads);
   H.diagonal().array() += p.settings.step_regularization * curvature;
 }
 

@@ -75,16 +75,21 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
     ref.at_norm = z.norm();
     for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
   };
-  if (!ref.valid) {
-    ref.valid = true;
-    return evaluate_all();
-  }
-  if (!ref.has_norms) {  // at the second check (a solve with one check never needs them)
-    norms.setZero();     // column by column (C is column-major)
+  // Every later check (max_violation's at the end of a solve included) needs the norms; they
+  // are computed right after the first evaluation, while much of C is still cached.
+  const auto compute_norms = [&] {
+    norms.setZero();  // column by column (C is column-major)
     for (Index j = 0; j < n_; ++j) norms += C.col(j).cwiseAbs2();
     norms = norms.cwiseSqrt();
     ref.has_norms = true;
+  };
+  if (!ref.valid) {
+    ref.valid = true;
+    evaluate_all();
+    if (!ref.has_norms) compute_norms();
+    return;
   }
+  if (!ref.has_norms) compute_norms();
   // |fl(C_r z) − C_r z| ≤ γ |C_r|₂ |z|₂ with γ = n·u/(1 − n·u); doubled here, and the computed
   // norms inflated, for the roundoff of the norms and of |z − z₀|₂.
   const double u = std::numeric_limits<double>::epsilon() / 2;
