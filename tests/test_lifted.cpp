@@ -200,7 +200,7 @@ using namespace hygipo;
 
 // The kernel alone against a plain product, for every row count it takes (1 … 32 rows, all
 // packet counts and column-block remainders of this build's ISA), with the padding rows of C
-// zero as the linearizer keeps them; rows beyond 32 are refused.
+// zero as the linearizer keeps them; rows beyond 32 are refused. The padding rows stay zero.
 TEST(LiftedKernel, EveryRowCountMatchesAPlainProduct) {
   EXPECT_EQ(detail::blocked_lifted_rows(33), 0);
   EXPECT_EQ(detail::blocked_lifted_rows(0), 0);
@@ -223,10 +223,17 @@ TEST(LiftedKernel, EveryRowCountMatchesAPlainProduct) {
       Matrix input(n + m, k);
       input << X.topRows(n), H;
       const Matrix expected = C * input;
+      // All rows computed (used rows = rows), as the reference for the kernel told of R.
+      Matrix X_all_rows = X;
+      detail::lifted_columns(rows, rows, C.data(), n, m, X_all_rows.data(), H.data(), 0, k);
       // Two calls over a split column range: the kernel must touch only its columns.
-      detail::lifted_columns(rows, C.data(), n, m, X.data(), H.data(), 0, 11);
-      detail::lifted_columns(rows, C.data(), n, m, X.data(), H.data(), 11, k);
+      detail::lifted_columns(rows, R, C.data(), n, m, X.data(), H.data(), 0, 11);
+      detail::lifted_columns(rows, R, C.data(), n, m, X.data(), H.data(), 11, k);
       EXPECT_LT((X - expected).cwiseAbs().maxCoeff(), 1e-14 * (n + m)) << "R = " << R << ", m = " << m;
+      // Told that only R rows are used (a half last packet with AVX-512 when R ends in its
+      // first half), it computes those rows bitwise as before and leaves the padding zero.
+      EXPECT_EQ(X.topRows(R), X_all_rows.topRows(R)) << "R = " << R << ", m = " << m;
+      EXPECT_TRUE(X.bottomRows(rows - R).isZero(0.0)) << "R = " << R << ", m = " << m;
     }
   }
 }

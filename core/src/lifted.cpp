@@ -159,7 +159,7 @@ void Linearizer::recursion_step_blocked(Index t, LinearizationWorkspace& ws) con
   constexpr Index kChunk = 64;
   for (Index first = 0; first < k; first += kChunk) {
     const Index last = std::min<Index>(first + kChunk, k);
-    detail::lifted_columns(R, C, n, m, X, H, first, last);
+    detail::lifted_columns(R, n + ni, C, n, m, X, H, first, last);
     for (Index j = first; j < last; ++j) {
       const double* col = X + j * R;
       double* cost = ws.stage_cost.data() + j * ws.stage_cost.rows() + s * nc;

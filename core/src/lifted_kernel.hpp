@@ -60,36 +60,62 @@ inline Index blocked_lifted_rows(Index R) {
   return packets <= kMaxLiftedPackets ? packets * Packet::width : 0;
 }
 
+#if defined(__AVX512F__)
+/// The lower half of a Packet (4 doubles): the last packet of a column whose rows end in its
+/// first half. On AVX-512 machines that split a 512-bit operation in two 256-bit ones (Zen 4),
+/// it costs half a full packet's multiply-adds.
+struct HalfPacket {
+  using type = __m256d;
+  static type zero() { return _mm256_setzero_pd(); }
+  static type load(const double* p) { return _mm256_loadu_pd(p); }
+  static void store(double* p, type v) { _mm256_storeu_pd(p, v); }
+  static type broadcast(double x) { return _mm256_set1_pd(x); }
+  static type fma(type a, type b, type c) { return _mm256_fmadd_pd(a, b, c); }
+};
+inline constexpr bool kHalfPackets = true;
+#else
+using HalfPacket = Packet;  // not used: kHalfPackets is false
+inline constexpr bool kHalfPackets = false;
+#endif
+
 #if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 /// Columns j … j + CB − 1 of X (leading dimension V·width) ← C (V·width × (n + m), same
-/// leading dimension) times [X(0:n, ·); H(·)] (H: m × k, leading dimension m).
-template <int V, int CB>
+/// leading dimension) times [X(0:n, ·); H(·)] (H: m × k, leading dimension m). Half: the last
+/// packet's upper half (padding rows, which stay zero) is neither computed nor stored.
+template <int V, int CB, bool Half>
 inline void lifted_column_block(const double* C, int n, int m, double* X, const double* H) {
   constexpr int ld = V * Packet::width;
-  typename Packet::type acc[CB][V];
-  for (int b = 0; b < CB; ++b)
-    for (int v = 0; v < V; ++v) acc[b][v] = Packet::zero();
-  for (int l = 0; l < n; ++l) {
-    typename Packet::type c[V];
-    for (int v = 0; v < V; ++v) c[v] = Packet::load(C + l * ld + v * Packet::width);
-    for (int b = 0; b < CB; ++b) {
-      const auto x = Packet::broadcast(X[b * ld + l]);
-      for (int v = 0; v < V; ++v) acc[b][v] = Packet::fma(c[v], x, acc[b][v]);
-    }
+  constexpr int VF = Half ? V - 1 : V;  // full packets
+  constexpr int VH = Half ? 1 : 0;      // its half packet
+  constexpr int half_offset = VF * Packet::width;
+  typename Packet::type acc[CB][VF > 0 ? VF : 1];
+  typename HalfPacket::type acc_half[CB][1];
+  for (int b = 0; b < CB; ++b) {
+    for (int v = 0; v < VF; ++v) acc[b][v] = Packet::zero();
+    if constexpr (VH) acc_half[b][0] = HalfPacket::zero();
   }
-  for (int l = 0; l < m; ++l) {
-    typename Packet::type c[V];
-    for (int v = 0; v < V; ++v) c[v] = Packet::load(C + (n + l) * ld + v * Packet::width);
+  // One column of C times broadcast(x[b]) into the accumulators, for every column b.
+  const auto accumulate = [&](const double* c_col, const double* x, int x_stride) {
+    typename Packet::type c[VF > 0 ? VF : 1];
+    for (int v = 0; v < VF; ++v) c[v] = Packet::load(c_col + v * Packet::width);
+    typename HalfPacket::type c_half{};
+    if constexpr (VH) c_half = HalfPacket::load(c_col + half_offset);
     for (int b = 0; b < CB; ++b) {
-      const auto h = Packet::broadcast(H[b * m + l]);
-      for (int v = 0; v < V; ++v) acc[b][v] = Packet::fma(c[v], h, acc[b][v]);
+      const double xb = x[b * x_stride];
+      const auto xv = Packet::broadcast(xb);
+      for (int v = 0; v < VF; ++v) acc[b][v] = Packet::fma(c[v], xv, acc[b][v]);
+      if constexpr (VH) acc_half[b][0] = HalfPacket::fma(c_half, HalfPacket::broadcast(xb), acc_half[b][0]);
     }
+  };
+  for (int l = 0; l < n; ++l) accumulate(C + l * ld, X + l, ld);
+  for (int l = 0; l < m; ++l) accumulate(C + (n + l) * ld, H + l, m);
+  for (int b = 0; b < CB; ++b) {
+    for (int v = 0; v < VF; ++v) Packet::store(X + b * ld + v * Packet::width, acc[b][v]);
+    if constexpr (VH) HalfPacket::store(X + b * ld + half_offset, acc_half[b][0]);
   }
-  for (int b = 0; b < CB; ++b)
-    for (int v = 0; v < V; ++v) Packet::store(X + b * ld + v * Packet::width, acc[b][v]);
 }
 
-template <int V>
+template <int V, bool Half>
 inline void lifted_columns_fixed(const double* C, int n, int m, double* X, const double* H,
                                  Index first, Index last) {
   // Column blocks of at most kAccumulators accumulators, which leave registers for C's column
@@ -98,29 +124,41 @@ inline void lifted_columns_fixed(const double* C, int n, int m, double* X, const
   constexpr int CB = V == 1 ? 8 : (kAccumulators / V > 0 ? kAccumulators / V : 1);
   constexpr int ld = V * Packet::width;
   Index j = first;
-  for (; j + CB <= last; j += CB) lifted_column_block<V, CB>(C, n, m, X + j * ld, H + j * m);
-  for (; j < last; ++j) lifted_column_block<V, 1>(C, n, m, X + j * ld, H + j * m);
+  for (; j + CB <= last; j += CB) lifted_column_block<V, CB, Half>(C, n, m, X + j * ld, H + j * m);
+  for (; j < last; ++j) lifted_column_block<V, 1, Half>(C, n, m, X + j * ld, H + j * m);
 }
 
-/// X(:, first:last) ← C · [X(0:n, ·); H(:, ·)] in place; `rows` = blocked_lifted_rows(R) > 0.
-inline void lifted_columns(Index rows, const double* C, int n, int m, double* X,
-                           const double* H, Index first, Index last) {
+template <bool Half>
+inline void lifted_columns_dispatch(Index rows, const double* C, int n, int m, double* X,
+                                    const double* H, Index first, Index last) {
   switch (rows / Packet::width) {
-    case 1: lifted_columns_fixed<1>(C, n, m, X, H, first, last); break;
-    case 2: lifted_columns_fixed<2>(C, n, m, X, H, first, last); break;
-    case 3: lifted_columns_fixed<3>(C, n, m, X, H, first, last); break;
-    case 4: lifted_columns_fixed<4>(C, n, m, X, H, first, last); break;
+    case 1: lifted_columns_fixed<1, Half>(C, n, m, X, H, first, last); break;
+    case 2: lifted_columns_fixed<2, Half>(C, n, m, X, H, first, last); break;
+    case 3: lifted_columns_fixed<3, Half>(C, n, m, X, H, first, last); break;
+    case 4: lifted_columns_fixed<4, Half>(C, n, m, X, H, first, last); break;
 #if !defined(__AVX512F__)
-    case 5: lifted_columns_fixed<5>(C, n, m, X, H, first, last); break;
-    case 6: lifted_columns_fixed<6>(C, n, m, X, H, first, last); break;
-    case 7: lifted_columns_fixed<7>(C, n, m, X, H, first, last); break;
-    case 8: lifted_columns_fixed<8>(C, n, m, X, H, first, last); break;
+    case 5: lifted_columns_fixed<5, Half>(C, n, m, X, H, first, last); break;
+    case 6: lifted_columns_fixed<6, Half>(C, n, m, X, H, first, last); break;
+    case 7: lifted_columns_fixed<7, Half>(C, n, m, X, H, first, last); break;
+    case 8: lifted_columns_fixed<8, Half>(C, n, m, X, H, first, last); break;
 #endif
     default: break;  // excluded by blocked_lifted_rows
   }
 }
+
+/// X(:, first:last) ← C · [X(0:n, ·); H(:, ·)] in place; `rows` = blocked_lifted_rows(R) > 0
+/// for the R product rows `used_rows` (the rest are zero padding). Every computed entry is the
+/// same sum in the same order whichever packets compute it.
+inline void lifted_columns(Index rows, Index used_rows, const double* C, int n, int m, double* X,
+                           const double* H, Index first, Index last) {
+  const Index in_last = used_rows - (rows - Packet::width);  // rows used of the last packet
+  if (kHalfPackets && in_last <= Packet::width / 2)
+    lifted_columns_dispatch<kHalfPackets>(rows, C, n, m, X, H, first, last);
+  else
+    lifted_columns_dispatch<false>(rows, C, n, m, X, H, first, last);
+}
 #else
-inline void lifted_columns(Index, const double*, int, int, double*, const double*, Index,
+inline void lifted_columns(Index, Index, const double*, int, int, double*, const double*, Index,
                            Index) {}
 #endif
 
