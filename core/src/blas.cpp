@@ -1,6 +1,9 @@
 #include "hygipo/blas.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <thread>
+#include <vector>
 
 extern "C" {
 void dsyrk_(const char* uplo, const char* trans, const int* n, const int* k, const double* alpha,
@@ -25,48 +28,152 @@ namespace hygipo {
 
 void use_single_threaded_blas() { openblas_set_num_threads(1); }
 
-bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
-  const int ld = static_cast<int>(lda);
-  const double one = 1.0, minus_one = -1.0;
-  for (Index k0 = 0; k0 < n; k0 += kSyrkPanel) {
-    const int b = static_cast<int>(std::min<Index>(kSyrkPanel, n - k0));
-    const int below = static_cast<int>(n - k0 - b);
-    double* Akk = data + k0 * lda + k0;
+namespace {
+
+/// The blocked factorization's operations, on panels of kSyrkPanel columns: at step k the
+/// diagonal block is factored (potrf), the panel below it solved in fixed row chunks (trsm),
+/// and the trailing column panels updated one by one (update). Each operation is one fixed
+/// sequence of BLAS calls, so the factor depends neither on the order in which independent
+/// ones run nor on the thread count.
+struct CholeskyPanels {
+  double* data;
+  Index n, lda;
+  int ld;
+  Index panels() const { return (n + kSyrkPanel - 1) / kSyrkPanel; }
+  Index first(Index k) const { return k * kSyrkPanel; }
+  int width(Index k) const { return static_cast<int>(std::min<Index>(kSyrkPanel, n - first(k))); }
+  /// Rows below step k's diagonal block, and the row chunks (= trailing panels) they form.
+  int below(Index k) const { return static_cast<int>(n - first(k) - width(k)); }
+  int chunks(Index k) const { return (below(k) + kSyrkPanel - 1) / kSyrkPanel; }
+  double* diagonal(Index k) const { return data + first(k) * lda + first(k); }
+
+  bool potrf(Index k) const {
+    const int b = width(k);
     int info = 0;
-    dpotrf_("L", &b, Akk, &ld, &info);
-    if (info != 0) return false;
-    if (below == 0) break;
-    // Panel below: P ← P · L_kkᵀ⁻¹, in fixed row chunks.
-    double* P = Akk + b;
-    const int chunks = (below + kSyrkPanel - 1) / kSyrkPanel;
-    auto solve_chunk = [&](int c) {
-      const int r0 = c * kSyrkPanel, rows = std::min(kSyrkPanel, below - r0);
-      dtrsm_("R", "L", "T", "N", &rows, &b, &one, Akk, &ld, P + r0, &ld);
-    };
-    // Trailing lower triangle T ← T − P Pᵀ, by column panels of T (dsyrk on the diagonal
-    // block, dgemm below it).
-    double* T = data + (k0 + b) * lda + (k0 + b);
-    auto update_panel = [&](int p) {
-      const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, below - j0), rest = below - j0 - w;
-      dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, T + static_cast<Index>(j0) * lda + j0, &ld);
-      if (rest > 0)
-        dgemm_("N", "T", &rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
-               T + static_cast<Index>(j0) * lda + j0 + w, &ld);
-    };
-    if (threads <= 1 || chunks == 1) {
-      for (int c = 0; c < chunks; ++c) solve_chunk(c);
-      for (int c = 0; c < chunks; ++c) update_panel(c);
-    } else {
-#pragma omp parallel num_threads(std::min(threads, chunks))
-      {
-#pragma omp for schedule(dynamic, 1)
-        for (int c = 0; c < chunks; ++c) solve_chunk(c);
-#pragma omp for schedule(dynamic, 1)
-        for (int c = 0; c < chunks; ++c) update_panel(c);
+    dpotrf_("L", &b, diagonal(k), &ld, &info);
+    return info == 0;
+  }
+  /// Chunk c of the panel P below step k's diagonal block ← itself · L_kkᵀ⁻¹.
+  void trsm(Index k, int c) const {
+    const double one = 1.0;
+    const int b = width(k), r0 = c * kSyrkPanel, rows = std::min(kSyrkPanel, below(k) - r0);
+    dtrsm_("R", "L", "T", "N", &rows, &b, &one, diagonal(k), &ld, diagonal(k) + b + r0, &ld);
+  }
+  /// Trailing column panel k + 1 + p ← itself − P Pᵀ on its lower part (dsyrk on its diagonal
+  /// block, dgemm below it).
+  void update(Index k, int p) const {
+    const double one = 1.0, minus_one = -1.0;
+    const int b = width(k), rows_below = below(k);
+    const double* P = diagonal(k) + b;
+    double* T = data + (first(k) + b) * lda + (first(k) + b);
+    const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, rows_below - j0);
+    const int rest = rows_below - j0 - w;
+    dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, T + static_cast<Index>(j0) * lda + j0, &ld);
+    if (rest > 0)
+      dgemm_("N", "T", &rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
+             T + static_cast<Index>(j0) * lda + j0 + w, &ld);
+  }
+};
+
+/// One operation of CholeskyPanels: kind 0 = potrf(k), 1 = trsm(k, c), 2 = update(k, c).
+struct CholeskyTask {
+  int kind;
+  Index k;
+  int c;
+};
+
+}  // namespace
+
+bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
+  const CholeskyPanels f{data, n, lda, static_cast<int>(lda)};
+  const Index P = f.panels();
+  if (threads <= 1 || P <= 1) {
+    for (Index k = 0; k < P; ++k) {
+      if (!f.potrf(k)) return false;
+      for (int c = 0; c < f.chunks(k); ++c) f.trsm(k, c);
+      for (int c = 0; c < f.chunks(k); ++c) f.update(k, c);
+    }
+    return true;
+  }
+  // Dependencies: potrf(k) after update(k−1, 0) (the last change to panel k); trsm(k, c)
+  // after potrf(k); update(k, p) after trsm(k, c) for every c ≥ p and after update(k−1, p + 1)
+  // (the previous change to the same panel). The operations are listed step by step with
+  // lookahead (step k + 1's potrf and trsm right after update(k, 0)); each thread runs the
+  // first free operation of the list whose inputs are done (state 0 free, 1 taken, 2 done).
+  // Storage is the calling thread's, kept between calls (no allocation at a repeated size);
+  // the team's threads reach it through these references.
+  thread_local std::vector<CholeskyTask> tasks_storage;
+  thread_local std::vector<Index> index_storage;
+  thread_local std::vector<std::atomic<char>> state_storage;
+  std::vector<CholeskyTask>& tasks = tasks_storage;
+  std::vector<Index>& index = index_storage;
+  std::vector<std::atomic<char>>& state = state_storage;
+  const Index stride = P + 1;  // index of (kind, k, c): (kind · P + k) · stride + c
+  tasks.clear();
+  index.assign(static_cast<size_t>(3 * P * stride), -1);
+  const auto push = [&](int kind, Index k, int c) {
+    index[static_cast<size_t>((kind * P + k) * stride + c)] = static_cast<Index>(tasks.size());
+    tasks.push_back({kind, k, c});
+  };
+  const auto factor_step = [&](Index k) {
+    push(0, k, 0);
+    for (int c = 0; c < f.chunks(k); ++c) push(1, k, c);
+  };
+  factor_step(0);
+  for (Index k = 0; k + 1 < P; ++k) {
+    push(2, k, 0);
+    factor_step(k + 1);
+    for (int c = 1; c < f.chunks(k); ++c) push(2, k, c);
+  }
+  const auto count = static_cast<Index>(tasks.size());
+  if (static_cast<Index>(state.size()) < count)
+    state = std::vector<std::atomic<char>>(static_cast<size_t>(count));
+  for (Index i = 0; i < count; ++i) state[static_cast<size_t>(i)].store(0, std::memory_order_relaxed);
+  const auto is_done = [&](int kind, Index k, int c) {
+    const Index i = index[static_cast<size_t>((kind * P + k) * stride + c)];
+    return state[static_cast<size_t>(i)].load(std::memory_order_acquire) == 2;
+  };
+  const auto ready = [&](const CholeskyTask& t) {
+    if (t.kind == 0) return t.k == 0 || is_done(2, t.k - 1, 0);
+    if (t.kind == 1) return is_done(0, t.k, 0);
+    for (int c = t.c; c < f.chunks(t.k); ++c)
+      if (!is_done(1, t.k, c)) return false;
+    return t.k == 0 || is_done(2, t.k - 1, t.c + 1);
+  };
+  std::atomic<Index> started{0}, first_open{0};  // every operation before first_open is taken
+  std::atomic<bool> failed{false};
+#pragma omp parallel num_threads(threads)
+  {
+    while (started.load(std::memory_order_relaxed) < count) {
+      bool ran = false;
+      Index open = first_open.load(std::memory_order_relaxed);
+      while (open < count && state[static_cast<size_t>(open)].load(std::memory_order_relaxed) != 0) ++open;
+      for (Index seen = first_open.load(std::memory_order_relaxed);
+           seen < open && !first_open.compare_exchange_weak(seen, open);) {
       }
+      for (Index i = open; i < count && !ran; ++i) {
+        std::atomic<char>& st = state[static_cast<size_t>(i)];
+        const CholeskyTask& t = tasks[static_cast<size_t>(i)];
+        if (st.load(std::memory_order_relaxed) != 0 || !ready(t)) continue;
+        char expected = 0;
+        if (!st.compare_exchange_strong(expected, 1)) continue;
+        started.fetch_add(1, std::memory_order_relaxed);
+        if (!failed.load(std::memory_order_relaxed)) {
+          if (t.kind == 0) {
+            if (!f.potrf(t.k)) failed.store(true);
+          } else if (t.kind == 1) {
+            f.trsm(t.k, t.c);
+          } else {
+            f.update(t.k, t.c);
+          }
+        }
+        st.store(2, std::memory_order_release);
+        ran = true;
+      }
+      if (!ran) std::this_thread::yield();
     }
   }
-  return true;
+  return !failed.load();
 }
 
 bool cholesky_inverse_in_place(double* data, Index n, Index lda) {
