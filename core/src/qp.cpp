@@ -235,7 +235,10 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
                             : no_multipliers.head(0);
   DualActiveSet das(H, g, lb, ub, blocks, settings, *fixed, chol, z, *rows, u, exact_workspace);
   int budget = settings.max_iterations;
-  const QpFailure failure = das.run(last.valid, budget, res.row_checks);
+  // z is the minimiser on the free variables either way: the block phase's restricted KKT
+  // point, or z_u with nothing fixed (the reduced minimiser would be z_u again, bit for bit:
+  // the same triangular solves of the same factor).
+  const QpFailure failure = das.run(/*z_is_minimiser=*/true, budget, res.row_checks);
   res.iterations += settings.max_iterations - std::max(budget, 0);
   fail(failure);
   if (failure != QpFailure::None) {
