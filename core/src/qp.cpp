@@ -249,8 +249,10 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
     return;
   }
   // Duals: rows of W enter with y = sign·u; the box duals close the Lagrangian on A.
+  Vector& hz = block_workspace.objective.hz;
+  hz.noalias() = H * z;
   Vector& grad = gradient;
-  grad.noalias() = H * z;
+  grad = hz;
   grad += g;
   for (size_t j = 0; j < das.active_rows().size(); ++j) {
     const Constraint& c = das.active_rows()[j];
@@ -265,8 +267,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
       ++res.active_bounds;
     }
   res.z = z;
-  fill_objective_and_violations(H, g, lb, ub, exact_workspace.candidates, res,
-                                block_workspace.objective);
+  fill_objective_and_violations(hz, g, lb, ub, exact_workspace.candidates, res);
   remember(warm, res, lb, ub);
 }
 

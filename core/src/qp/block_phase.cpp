@@ -5,12 +5,10 @@
 
 namespace hygipo::qp_detail {
 
-void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
-                                   const Vector& ub, RowCandidates& rows, QpResult& res,
-                                   ObjectiveWorkspace& ws) {
+void fill_objective_and_violations(const Vector& hz, const Vector& g, const Vector& lb,
+                                   const Vector& ub, RowCandidates& rows, QpResult& res) {
   const Vector& z = res.z;
-  ws.hz.noalias() = H * z;
-  res.objective = 0.5 * z.dot(ws.hz) + g.dot(z);
+  res.objective = 0.5 * z.dot(hz) + g.dot(z);
   res.max_box_violation = std::max(0.0, std::max((z - ub).maxCoeff(), (lb - z).maxCoeff()));
   res.max_row_violation = rows.max_violation(z);
 }
@@ -126,8 +124,10 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     }
     res.status = QpStatus::Solved;
     res.z = z;
+    Vector& hz = ws.objective.hz;
+    hz.noalias() = H * z;
     Vector& grad = ws.gradient;
-    grad.noalias() = H * z;
+    grad = hz;
     grad += g;
     if (m_rows > 0) grad.noalias() += E().transpose() * y();
     for (Index i = 0; i < n; ++i)
@@ -138,7 +138,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
     for (size_t j = 0; j < W.size(); ++j)
       res.row_duals[W[j].block][W[j].index] = W[j].sign * ws.y_rows[static_cast<Index>(j)];
     for (Index j = 0; j < m_rows; ++j) res.active_rows += ws.y_rows[j] != 0;
-    fill_objective_and_violations(H, g, lb, ub, cand, res, ws.objective);
+    fill_objective_and_violations(hz, g, lb, ub, cand, res);
     return QpFailure::None;
   }
   return QpFailure::BlockRoundLimit;

@@ -77,10 +77,10 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
                       const QpSettings& settings, SubsetCholesky& chol,
                       BlockPhaseWorkspace& ws, BlockState& last, QpResult& res);
 
-/// Fills the objective and the residual violations of a finished solve; `rows` (begun on the
-/// solve's blocks) evaluates the rows that its full checks cannot clear.
-void fill_objective_and_violations(const Matrix& H, const Vector& g, const Vector& lb,
-                                   const Vector& ub, RowCandidates& rows, QpResult& res,
-                                   ObjectiveWorkspace& ws);
+/// Fills the objective and the residual violations of a finished solve from hz = H·res.z (which
+/// the caller has formed for the duals); `rows` (begun on the solve's blocks) evaluates the
+/// rows that its full checks cannot clear.
+void fill_objective_and_violations(const Vector& hz, const Vector& g, const Vector& lb,
+                                   const Vector& ub, RowCandidates& rows, QpResult& res);
 
 }  // namespace hygipo::qp_detail

@@ -235,6 +235,9 @@ void DualActiveSet::remove_row(Index j) {
 }
 
 void DualActiveSet::set_lagrangian_gradient() {
+  // Only the fixed variables' entries are read (their implicit multipliers); a variable that
+  // becomes fixed later gets its entry then.
+  if (std::all_of(sigma_.begin(), sigma_.end(), [](int s) { return s == 0; })) return;
   grad_.noalias() = H_ * z_;
   grad_ += g_;
   for (Index j = 0; j < q_(); ++j)
