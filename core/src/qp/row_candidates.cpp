@@ -1,5 +1,6 @@
 #include "row_candidates.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -75,21 +76,36 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
     ref.at_norm = z.norm();
     for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
   };
-  // Every later check (max_violation's at the end of a solve included) needs the norms; they
-  // are computed right after the first evaluation, while much of C is still cached.
-  const auto compute_norms = [&] {
-    norms.setZero();  // column by column (C is column-major)
-    for (Index j = 0; j < n_; ++j) norms += C.col(j).cwiseAbs2();
-    norms = norms.cwiseSqrt();
-    ref.has_norms = true;
+  // The norms of rows r0 … r0 + rows − 1, summed column by column (C is column-major).
+  const auto norms_of = [&](Index r0, Index rows) {
+    auto part = norms.segment(r0, rows);
+    part.setZero();
+    for (Index j = 0; j < n_; ++j) part += C.col(j).segment(r0, rows).cwiseAbs2();
+    part = part.cwiseSqrt();
   };
   if (!ref.valid) {
     ref.valid = true;
-    evaluate_all();
-    if (!ref.has_norms) compute_norms();
+    if (ref.has_norms) return evaluate_all();
+    // Every later check (max_violation's at the end of a solve included) needs the norms: the
+    // first evaluation forms them too, chunk of rows by chunk of rows, each read from memory
+    // once and summed while in L2. A chunk's product is the whole product's on those rows bit
+    // for bit (the matrix–vector kernel computes each row on its own, by the same sequence of
+    // operations, as long as chunks start at multiples of the SIMD width).
+    for (Index r0 = 0; r0 < m; r0 += kNormChunkRows) {
+      const Index rows = std::min(kNormChunkRows, m - r0);
+      values.segment(r0, rows).noalias() = C.middleRows(r0, rows) * z;
+      norms_of(r0, rows);
+    }
+    ref.has_norms = true;
+    ref.at = z;
+    ref.at_norm = z.norm();
+    for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
     return;
   }
-  if (!ref.has_norms) compute_norms();
+  if (!ref.has_norms) {
+    norms_of(0, m);
+    ref.has_norms = true;
+  }
   // |fl(C_r z) − C_r z| ≤ γ |C_r|₂ |z|₂ with γ = n·u/(1 − n·u); doubled here, and the computed
   // norms inflated, for the roundoff of the norms and of |z − z₀|₂.
   const double u = std::numeric_limits<double>::epsilon() / 2;

@@ -22,6 +22,9 @@ constexpr double kRecheckFraction = 0.5;
 /// Rows to re-evaluate that are fewer than this many rows apart share a segment (8 doubles
 /// are one cache line of a column).
 constexpr Index kSegmentGap = 8;
+/// Rows per chunk of a block's first evaluation, which also sums the row norms: a multiple of
+/// every SIMD width, and 32 rows × k columns stay in L2 at the paper's k (32 · 1859 · 8 B).
+constexpr Index kNormChunkRows = 32;
 /// Violated rows (the most violated candidates first) that join a working set per round, in
 /// the dense form's block phase and in the low-rank form. Both decide the working rows' signs
 /// jointly at every iteration, so rows may join in groups.
