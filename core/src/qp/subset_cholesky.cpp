@@ -10,6 +10,7 @@ namespace hygipo::qp_detail {
 
 void SubsetCholesky::begin(const Matrix& H, double pivot_tol) {
   H_ = &H;
+  borrowed_ = nullptr;
   pivot_tol_ = pivot_tol;
   const Index n = H.rows();
   if (L_.rows() != n) L_.resize(n, n);
@@ -25,6 +26,7 @@ void SubsetCholesky::begin(const Matrix& H, double pivot_tol) {
 }
 
 bool SubsetCholesky::factor(const std::vector<Index>& free) {
+  borrowed_ = nullptr;  // overwritten below
   set_free(free);
   const Matrix& H = *H_;
   const auto nf = size();
@@ -35,7 +37,13 @@ bool SubsetCholesky::factor(const std::vector<Index>& free) {
 
 void SubsetCholesky::assign_full(const Matrix& L_full) {
   set_free(all_);
-  L_.triangularView<Eigen::Lower>() = L_full.triangularView<Eigen::Lower>();
+  borrowed_ = &L_full;
+}
+
+void SubsetCholesky::own() {
+  if (!borrowed_) return;
+  L_.triangularView<Eigen::Lower>() = borrowed_->triangularView<Eigen::Lower>();
+  borrowed_ = nullptr;
 }
 
 double SubsetCholesky::move_flops(const std::vector<char>& is_free_target,
@@ -71,6 +79,7 @@ bool SubsetCholesky::move_to(const std::vector<char>& is_free_target,
 }
 
 void SubsetCholesky::remove(Index i, Matrix* carry, Index carry_cols) {
+  own();
   const Index nf = size(), k = pos_[i];
   const Index m = nf - k - 1;
   // x: column k of L below the diagonal, rotated into the trailing block.
@@ -113,6 +122,7 @@ void SubsetCholesky::remove(Index i, Matrix* carry, Index carry_cols) {
 }
 
 bool SubsetCholesky::append(Index i, double& lambda) {
+  own();
   const Matrix& H = *H_;
   const Index nf = size();
   border_size_ = nf;

@@ -28,7 +28,8 @@ class SubsetCholesky {
 
   /// Factors H_FF from scratch for F in the given order; false if not positive definite.
   bool factor(const std::vector<Index>& free);
-  /// F = all variables in order, with a factor of H computed elsewhere.
+  /// F = all variables in order, with a factor of H computed elsewhere: borrowed (until the
+  /// next begin(), factor() or assign_full()) and copied only when F first changes.
   void assign_full(const Matrix& L_full);
   /// Brings F to `target` (any order; is_free_target flags its members), by updates when few
   /// indices change and by a fresh factorization otherwise. False if H_FF is not positive
@@ -41,9 +42,9 @@ class SubsetCholesky {
   Index size() const { return static_cast<Index>(free_.size()); }
   const std::vector<Index>& free() const { return free_; }
   Index pos(Index i) const { return pos_[i]; }
-  auto lower() const { return L_.topLeftCorner(size(), size()).triangularView<Eigen::Lower>(); }
+  auto lower() const { return active_factor().topLeftCorner(size(), size()).triangularView<Eigen::Lower>(); }
   auto upper() const {
-    return L_.topLeftCorner(size(), size()).transpose().triangularView<Eigen::Upper>();
+    return active_factor().topLeftCorner(size(), size()).transpose().triangularView<Eigen::Upper>();
   }
   /// v ← H_FF⁻¹ v.
   template <class V>
@@ -65,9 +66,14 @@ class SubsetCholesky {
 
  private:
   void set_free(const std::vector<Index>& free);
+  /// The factor in use: the borrowed full one, or L_.
+  const Matrix& active_factor() const { return borrowed_ ? *borrowed_ : L_; }
+  /// Copies a borrowed factor into L_ before L_ is changed.
+  void own();
   const Matrix* H_ = nullptr;
   double pivot_tol_ = 0;
   Matrix L_;  // top-left |F|×|F|, lower triangle
+  const Matrix* borrowed_ = nullptr;  // assign_full's factor while F is all variables
   std::vector<Index> free_;
   std::vector<Index> pos_;
   // Workspace.
