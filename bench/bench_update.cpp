@@ -251,7 +251,12 @@ void BM_NominalLinearize(benchmark::State& state) {
       static_cast<double>(points) * static_cast<double>(state.iterations()),
       benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
-BENCHMARK(BM_NominalLinearize)->Arg(1)->Arg(4)->Unit(benchmark::kMicrosecond)->UseRealTime()->MinTime(1);
+BENCHMARK(BM_NominalLinearize)
+    ->Arg(1)
+    ->Arg(4)
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime()
+    ->MinTime(1);
 
 /// The dense form's two k × k kernels alone at the paper's size, as floors for the update's
 /// QP build and setup: H = AᵀA over the batch's 4 · 400 · 3 = 4800 cost rows (syrk_lower_add,

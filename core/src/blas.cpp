@@ -68,10 +68,11 @@ struct CholeskyPanels {
     double* T = data + (first(k) + b) * lda + (first(k) + b);
     const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, rows_below - j0);
     const int rest = rows_below - j0 - w;
-    dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, T + static_cast<Index>(j0) * lda + j0, &ld);
+    double* diagonal_block = T + static_cast<Index>(j0) * lda + j0;
+    dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, diagonal_block, &ld);
     if (rest > 0)
       dgemm_("N", "T", &rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
-             T + static_cast<Index>(j0) * lda + j0 + w, &ld);
+             diagonal_block + w, &ld);
   }
 };
 
@@ -128,7 +129,8 @@ bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
   const auto count = static_cast<Index>(tasks.size());
   if (static_cast<Index>(state.size()) < count)
     state = std::vector<std::atomic<char>>(static_cast<size_t>(count));
-  for (Index i = 0; i < count; ++i) state[static_cast<size_t>(i)].store(0, std::memory_order_relaxed);
+  for (Index i = 0; i < count; ++i)
+    state[static_cast<size_t>(i)].store(0, std::memory_order_relaxed);
   const auto is_done = [&](int kind, Index k, int c) {
     const Index i = index[static_cast<size_t>((kind * P + k) * stride + c)];
     return state[static_cast<size_t>(i)].load(std::memory_order_acquire) == 2;
@@ -147,7 +149,9 @@ bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
     while (started.load(std::memory_order_relaxed) < count) {
       bool ran = false;
       Index open = first_open.load(std::memory_order_relaxed);
-      while (open < count && state[static_cast<size_t>(open)].load(std::memory_order_relaxed) != 0) ++open;
+      while (open < count &&
+             state[static_cast<size_t>(open)].load(std::memory_order_relaxed) != 0)
+        ++open;
       for (Index seen = first_open.load(std::memory_order_relaxed);
            seen < open && !first_open.compare_exchange_weak(seen, open);) {
       }

@@ -104,7 +104,8 @@ inline void lifted_column_block(const double* C, int n, int m, double* X, const 
       const double xb = x[b * x_stride];
       const auto xv = Packet::broadcast(xb);
       for (int v = 0; v < VF; ++v) acc[b][v] = Packet::fma(c[v], xv, acc[b][v]);
-      if constexpr (VH) acc_half[b][0] = HalfPacket::fma(c_half, HalfPacket::broadcast(xb), acc_half[b][0]);
+      if constexpr (VH)
+        acc_half[b][0] = HalfPacket::fma(c_half, HalfPacket::broadcast(xb), acc_half[b][0]);
     }
   };
   for (int l = 0; l < n; ++l) accumulate(C + l * ld, X + l, ld);

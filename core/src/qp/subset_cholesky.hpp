@@ -42,7 +42,9 @@ class SubsetCholesky {
   Index size() const { return static_cast<Index>(free_.size()); }
   const std::vector<Index>& free() const { return free_; }
   Index pos(Index i) const { return pos_[i]; }
-  auto lower() const { return active_factor().topLeftCorner(size(), size()).triangularView<Eigen::Lower>(); }
+  auto lower() const {
+    return active_factor().topLeftCorner(size(), size()).triangularView<Eigen::Lower>();
+  }
   auto upper() const {
     return active_factor().topLeftCorner(size(), size()).transpose().triangularView<Eigen::Upper>();
   }
