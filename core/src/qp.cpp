@@ -104,8 +104,10 @@ struct QpSolver::Impl {
   std::vector<char> is_free;
   std::vector<Index> free_sorted;
   std::vector<char> chunk_finite;  // setup's finiteness verdict per column chunk of H
+  int threads = 1;                 // setup()'s: the factorizations and products of every solve
 
-  void setup(const Matrix& H_, const Vector& g_, int threads) {
+  void setup(const Matrix& H_, const Vector& g_, int thread_count) {
+    threads = thread_count;
     H = &H_;
     g = &g_;
     warm.valid = false;
@@ -187,14 +189,14 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   for (Index i = 0; i < n; ++i)
     outside += z_unconstrained[i] > ub[i] || z_unconstrained[i] < lb[i];
 
-  chol.begin(H, settings.factor_pivot_tol);
+  chol.begin(H, settings.factor_pivot_tol, threads);
   last.valid = false;
   if (settings.max_block_rounds > 0 &&
       static_cast<double>(outside) > settings.box_pass_fraction * static_cast<double>(n)) {
     res.used_box_pass = true;
     // From the previous solve's active sets if there is one, else (or if that fails before its
     // first restricted KKT point) cold.
-    const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained, &units, &inverse};
+    const BlockPhaseInput in{&H, &g, &L(), &z_unconstrained, &units, &inverse, threads};
     QpFailure exit = QpFailure::BlockRoundLimit;
     if (warm.valid)
       exit = block_phase(in, &warm, lb, ub, blocks, settings, chol, block_workspace, last, res);

@@ -76,7 +76,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
   }
   RowCandidates& cand = ws.candidates;
   cand.begin(blocks, n);
-  PdasContext ctx{*in.L, z_unconstrained, chol, *in.units, *in.inverse, ws.box_pass};
+  PdasContext ctx{*in.L, z_unconstrained, chol, *in.units, *in.inverse, ws.box_pass, in.threads};
   ws.box_pass.forget_row_columns();
   for (int round = 0; round < settings.max_block_rounds; ++round) {
     const QpFailure failure = pdas(H, g, lb, ub, E(), e(), z, y(), active, settings, ctx, res.iterations);

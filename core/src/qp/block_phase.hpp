@@ -63,6 +63,7 @@ struct BlockPhaseInput {
   const Vector* z_unconstrained;  ///< −H⁻¹g
   UnitSolves* units;              ///< L⁻¹e_i of L, kept for every solve of one setup
   InverseHessian* inverse;        ///< H⁻¹, likewise
+  int threads = 1;                ///< for the box pass's dense kernels (setup()'s count)
 };
 
 /// Block phase for problems with much of the box active: PDAS decides the bounds (many at

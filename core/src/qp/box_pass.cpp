@@ -302,7 +302,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         for (Index a = 0; a < na; ++a) V.col(a) = ctx.units.col(fixed_idx[a]);
         if (nw > 0) V.rightCols(nw) = w.Ve.topLeftCorner(n, nw);
         S.setZero();
-        syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(), 1);
+        syrk_lower_add(V.data(), n, nm, V.outerStride(), 1.0, S.data(), S.outerStride(),
+                       ctx.threads);
       }
       if (!factor_gram(S)) return QpFailure::DependentConstraints;
       auto rhs = w.rhs.head(nm);

@@ -48,6 +48,8 @@ struct PdasContext {
   UnitSolves& units;           ///< L⁻¹e_i (range-space solves)
   InverseHessian& inverse;     ///< H⁻¹ (range-space solves once it pays for itself)
   BoxPassWorkspace& ws;
+  /// Threads of the Gram products (syrk_lower_add), bitwise the same for any count.
+  int threads = 1;
   bool used_inverse = false;   ///< set when a range-space step used H⁻¹
 };
 

@@ -8,8 +8,9 @@
 
 namespace hygipo::qp_detail {
 
-void SubsetCholesky::begin(const Matrix& H, double pivot_tol) {
+void SubsetCholesky::begin(const Matrix& H, double pivot_tol, int threads) {
   H_ = &H;
+  threads_ = std::max(1, threads);
   borrowed_ = nullptr;
   pivot_tol_ = pivot_tol;
   const Index n = H.rows();
@@ -32,7 +33,7 @@ bool SubsetCholesky::factor(const std::vector<Index>& free) {
   const auto nf = size();
   for (Index b = 0; b < nf; ++b)
     for (Index a = b; a < nf; ++a) L_(a, b) = H(free_[a], free_[b]);
-  return cholesky_lower_in_place(L_.data(), nf, L_.outerStride(), 1);  // LAPACK, one thread
+  return cholesky_lower_in_place(L_.data(), nf, L_.outerStride(), threads_);
 }
 
 void SubsetCholesky::assign_full(const Matrix& L_full) {

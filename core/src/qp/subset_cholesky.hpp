@@ -23,8 +23,9 @@ constexpr Index kUpdateChangesDivisor = 64;
 class SubsetCholesky {
  public:
   /// Starts a solve on H (borrowed until the next begin()) with F empty. Bordering fails when
-  /// the new pivot² is at most pivot_tol · H_ii.
-  void begin(const Matrix& H, double pivot_tol);
+  /// the new pivot² is at most pivot_tol · H_ii. Factorizations from scratch run on `threads`
+  /// threads (cholesky_lower_in_place: the same factor for any count).
+  void begin(const Matrix& H, double pivot_tol, int threads = 1);
 
   /// Factors H_FF from scratch for F in the given order; false if not positive definite.
   bool factor(const std::vector<Index>& free);
@@ -74,6 +75,7 @@ class SubsetCholesky {
   void own();
   const Matrix* H_ = nullptr;
   double pivot_tol_ = 0;
+  int threads_ = 1;
   Matrix L_;  // top-left |F|×|F|, lower triangle
   const Matrix* borrowed_ = nullptr;  // assign_full's factor while F is all variables
   std::vector<Index> free_;
