@@ -88,7 +88,7 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
     if (ref.has_norms) return evaluate_all();
     // Every later check (max_violation's at the end of a solve included) needs the norms: the
     // first evaluation forms them too, chunk of rows by chunk of rows, each read from memory
-    // once and summed while in L2. A chunk's product is the whole product's on those rows bit
+    // once and summed while in cache. A chunk's product is the whole product's on those rows bit
     // for bit (the matrix–vector kernel computes each row on its own, by the same sequence of
     // operations, as long as chunks start at multiples of the SIMD width).
     for (Index r0 = 0; r0 < m; r0 += kNormChunkRows) {

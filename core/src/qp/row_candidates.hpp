@@ -23,8 +23,10 @@ constexpr double kRecheckFraction = 0.5;
 /// are one cache line of a column).
 constexpr Index kSegmentGap = 8;
 /// Rows per chunk of a block's first evaluation, which also sums the row norms: a multiple of
-/// every SIMD width, and 32 rows × k columns stay in L2 at the paper's k (32 · 1859 · 8 B).
-constexpr Index kNormChunkRows = 32;
+/// every SIMD width. At the paper's k (1859), 128 rows are 1.9 MB, in cache between the
+/// product and the sums; fewer rows make the product's column-wise reads too short (32 rows
+/// were slower than no chunks at all), more fall out of cache (docs/benchmarks.md, session 23).
+constexpr Index kNormChunkRows = 128;
 /// Violated rows (the most violated candidates first) that join a working set per round, in
 /// the dense form's block phase and in the low-rank form. Both decide the working rows' signs
 /// jointly at every iteration, so rows may join in groups.
