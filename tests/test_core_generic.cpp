@@ -12,6 +12,7 @@
 #include "hygipo/blas.hpp"
 #include "hygipo/experiment.hpp"
 #include "hygipo/rng.hpp"
+#include "symmetric_passes.hpp"
 
 namespace {
 using namespace hygipo;
@@ -682,7 +683,8 @@ TEST(Build, FloatingPointExpressionsAreNotContracted) {
 // triangle untouched, the same bits for every thread count, and an indefinite matrix refused.
 TEST(Blas, BlockedCholeskyIsExactAndTheSameForEveryThreadCount) {
   use_single_threaded_blas();
-  for (const int n : {7, kSyrkPanel, 2 * kSyrkPanel + 41}) {
+  // 5 · panel + 3: six panels, so that the next step's factorization overlaps the updates.
+  for (const int n : {7, kSyrkPanel, 2 * kSyrkPanel + 41, 5 * kSyrkPanel + 3}) {
     Rng rng(static_cast<std::uint64_t>(n), 1);
     Matrix V(n + 5, n);
     for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1.0, 1.0);
@@ -704,9 +706,39 @@ TEST(Blas, BlockedCholeskyIsExactAndTheSameForEveryThreadCount) {
       EXPECT_EQ(std::memcmp(one.data(), many.data(), sizeof(double) * one.size()), 0)
           << "n = " << n << ", threads = " << threads;
     }
-    Matrix indefinite = A;
-    indefinite(n - 1, n - 1) = -1.0;
-    EXPECT_FALSE(cholesky_lower_in_place(indefinite.data(), n, indefinite.outerStride(), 2));
+    // Refused whether the failing pivot is in the last panel or the first (the others' work is
+    // then skipped).
+    for (const Index bad : {Index{n - 1}, Index{0}}) {
+      Matrix indefinite = A;
+      indefinite(bad, bad) = -1.0;
+      EXPECT_FALSE(cholesky_lower_in_place(indefinite.data(), n, indefinite.outerStride(), 2));
+    }
+  }
+}
+
+// The dense update's elementwise passes over k × k matrices: the threaded, chunked lower
+// triangle and the tiled mirror give bitwise the plain Eigen loops' results, on sizes that are
+// and are not multiples of the chunk, for 1 and 2 threads; the lower pass leaves the strict
+// upper triangle alone.
+TEST(SymmetricPasses, LowerAssignAndMirrorMatchThePlainLoops) {
+  for (const int n : {1, 63, 64, 200}) {
+    Rng rng(static_cast<std::uint64_t>(n), 4);
+    Matrix a(n, n), b(n, n);
+    for (Index i = 0; i < a.size(); ++i) a.data()[i] = rng.uniform(-1.0, 1.0);
+    for (Index i = 0; i < b.size(); ++i) b.data()[i] = rng.uniform(-1.0, 1.0);
+    const double w = 0.37;
+    Matrix expected = Matrix::Constant(n, n, 5.0);
+    expected.triangularView<Eigen::Lower>() = a + w * b;
+    expected.triangularView<Eigen::StrictlyUpper>() = expected.transpose();
+    for (const int threads : {1, 2}) {
+      Matrix got = Matrix::Constant(n, n, 5.0);
+      detail::assign_lower(got, threads, [&](Index i, Index j) { return a(i, j) + w * b(i, j); });
+      for (Index j = 1; j < n; ++j)
+        for (Index i = 0; i < j; ++i) ASSERT_EQ(got(i, j), 5.0) << "n = " << n;
+      detail::mirror_lower_to_upper(got, threads);
+      EXPECT_EQ(std::memcmp(got.data(), expected.data(), sizeof(double) * got.size()), 0)
+          << "n = " << n << ", threads = " << threads;
+    }
   }
 }
 

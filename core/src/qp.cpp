@@ -65,9 +65,9 @@ QpStatus status_of(QpFailure f) {
 using namespace qp_detail;
 
 namespace {
-/// dst's lower triangle ← src's (dst sized n × n, no reallocation after the first call) in one
-/// pass that also checks every entry of src, both triangles, for finiteness: the factor's
-/// strict upper triangle is never read. False (dst then unspecified) when src is not finite.
+/// dst's lower triangle ← src's (dst sized n × n, no reallocation after the first call), column
+/// chunk by column chunk, each chunk of src also checked for finiteness (both triangles) while
+/// it is in cache: the factor's strict upper triangle is never read. False (dst then unspecified) when src is not finite.
 /// `chunk_finite` is the caller's storage for the chunks' verdicts.
 bool copy_lower_if_finite(const Matrix& src, Matrix& dst, int threads,
                           std::vector<char>& chunk_finite) {
