@@ -448,6 +448,51 @@ TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {
   EXPECT_EQ(0, std::memcmp(r[0].z.data(), r[1].z.data(), sizeof(double) * r[0].z.size()));
 }
 
+// A RowNormCache per block (what the learner passes) keeps the row norms from one solve to the
+// next: every solve is bitwise the one without it, the cache holds the true norms after the
+// first solve, and a cache marked invalid is filled again.
+TEST(Qp, RowNormCachesChangeNoSolutionAndHoldTheNorms) {
+  const RandomQp p = make_problem(21, 80, 6, 60, 0.3);
+  const Vector d = Vector::Constant(p.H.rows(), p.damping);
+  for (const bool low_rank : {false, true}) {
+    SCOPED_TRACE(low_rank ? "low-rank form" : "dense form");
+    std::vector<RowNormCache> caches(p.blocks.size());
+    std::vector<RowBlock> cached = p.blocks;
+    for (size_t b = 0; b < cached.size(); ++b) cached[b].norm_cache = &caches[b];
+    QpSolver dense_plain(p.H, p.g), dense_cached(p.H, p.g);
+    LowRankQpSolver low_rank_plain, low_rank_cached;
+    low_rank_plain.setup(p.V, d, p.g);
+    low_rank_cached.setup(p.V, d, p.g);
+    const auto solve = [&](bool with_cache, const Vector& lb, const Vector& ub) {
+      const std::vector<RowBlock>& blocks = with_cache ? cached : p.blocks;
+      if (low_rank)
+        return (with_cache ? low_rank_cached : low_rank_plain).solve(lb, ub, blocks, QpSettings{});
+      return (with_cache ? dense_cached : dense_plain).solve(lb, ub, blocks, QpSettings{});
+    };
+    int active_rows = 0;
+    for (const double radius : {0.2, 0.05, 0.0125}) {
+      SCOPED_TRACE("radius " + std::to_string(radius));
+      const Vector lb = Vector::Constant(p.H.rows(), -radius), ub = -lb;
+      const QpResult plain = solve(false, lb, ub), with_cache = solve(true, lb, ub);
+      ASSERT_EQ(plain.status, QpStatus::Solved);
+      ASSERT_EQ(with_cache.status, QpStatus::Solved);
+      EXPECT_EQ(plain.iterations, with_cache.iterations);
+      EXPECT_EQ(plain.row_checks, with_cache.row_checks);
+      EXPECT_EQ(0, std::memcmp(plain.z.data(), with_cache.z.data(), sizeof(double) * plain.z.size()));
+      active_rows += plain.active_rows;
+      for (size_t b = 0; b < caches.size(); ++b) {
+        ASSERT_TRUE(caches[b].valid);
+        const Vector truth = p.blocks[b].rows->rowwise().norm();
+        EXPECT_LT((caches[b].norms - truth).lpNorm<Eigen::Infinity>(), 1e-14 * truth.maxCoeff());
+      }
+      if (radius == 0.05) {
+        for (RowNormCache& c : caches) c.norms.setConstant(-1.0), c.valid = false;  // the rows changed
+      }
+    }
+    EXPECT_GT(active_rows, 0);  // the row checks mattered
+  }
+}
+
 // A full row check that skips rows by its Cauchy–Schwarz bound (row_candidates.hpp) must find
 // every violated peak that a complete evaluation finds, and the same largest violation, along a
 // path of small and large steps (skipped rows, re-evaluated segments and whole-block refreshes

@@ -206,6 +206,38 @@ void weighted_rows_single(const Matrix& cost_theta, UpdateWorkspace& ws, double 
     }
   });
 }
+
+/// Low-rank form: rows first … first + N·|cost| − 1 of A ← √scale · (√w ⊙ M_θ), and
+/// g += scale · (√w ⊙ M_θ)ᵀ r. Each thread takes a contiguous range of columns (starting at a
+/// multiple of 8), in chunks of kLowRankChunkColumns through its own buffer of √w ⊙ M_θ: entry
+/// by entry the same operations as the whole-matrix expressions (Eigen's matrix–vector kernel
+/// groups the rows of Wᵀ by 8 from the first, so chunks starting at multiples of 8 keep every
+/// entry's order), so neither depends on the thread count.
+constexpr Index kLowRankChunkColumns = 256;
+void weighted_rows_low_rank(const Matrix& cost_theta, UpdateWorkspace& ws, double scale,
+                            Index first, int threads, QuadraticModel& q) {
+  const Index rows = cost_theta.rows(), k = cost_theta.cols();
+  const double row_scale = std::sqrt(scale);
+  if (static_cast<int>(ws.low_rank_chunks.size()) < threads)
+    ws.low_rank_chunks.resize(static_cast<size_t>(threads));
+  for (int t = 0; t < threads; ++t) {
+    Matrix& buffer = ws.low_rank_chunks[static_cast<size_t>(t)];
+    if (buffer.rows() != rows || buffer.cols() != kLowRankChunkColumns)
+      buffer.resize(rows, kLowRankChunkColumns);
+  }
+  const auto range_start = [&](int t) { return t == threads ? k : (k * t / threads) / 8 * 8; };
+  parallel_for(threads, threads, [&](int t) {
+    Matrix& weighted = ws.low_rank_chunks[static_cast<size_t>(t)];
+    const Index end = range_start(t + 1);
+    for (Index j0 = range_start(t); j0 < end; j0 += kLowRankChunkColumns) {
+      const Index len = std::min(kLowRankChunkColumns, end - j0);
+      auto chunk = weighted.leftCols(len);
+      chunk.noalias() = ws.cost_row_weight.asDiagonal() * cost_theta.middleCols(j0, len);
+      q.rows.block(first, j0, rows, len) = row_scale * chunk;
+      q.g.segment(j0, len).noalias() += scale * (chunk.transpose() * ws.cost_residual);
+    }
+  });
+}
 }  // namespace
 
 void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
@@ -224,11 +256,11 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const Index all_rows = quadratic_rows(p, B, nc, anchor_pairs(p, ws.anchors));
   q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
-  // low-rank form: one rollout's rows at a time (q.rows holds them all).
+  // low-rank form: written straight into q.rows through per-thread column chunks.
   // Single precision: the float32 rows only (written straight from M_θ, below).
   const bool single = allow_single && !q.low_rank && single_precision_products(p.settings);
   q.single_precision = single;
-  const Index weighted_needed = single ? 0 : q.low_rank ? N * nc : cost_rows;
+  const Index weighted_needed = single || q.low_rank ? 0 : cost_rows;
   if (weighted_needed > 0 &&
       (ws.weighted_cost_rows.rows() < weighted_needed || ws.weighted_cost_rows.cols() != k))
     ws.weighted_cost_rows.resize(weighted_needed, k);
@@ -279,13 +311,13 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
     if (single) {
       weighted_rows_single(L.cost_theta, ws, scale, static_cast<Index>(b) * N * nc, p.settings.threads,
                            q.g);
+    } else if (q.low_rank) {
+      weighted_rows_low_rank(L.cost_theta, ws, scale, static_cast<Index>(b) * N * nc,
+                             p.settings.threads, q);
     } else {
       // Scaled column by column (contiguous in the column-major matrix), not row by row.
-      auto weighted =
-          ws.weighted_cost_rows.middleRows(q.low_rank ? 0 : static_cast<Index>(b) * N * nc, N * nc);
+      auto weighted = ws.weighted_cost_rows.middleRows(static_cast<Index>(b) * N * nc, N * nc);
       weighted.noalias() = ws.cost_row_weight.asDiagonal() * L.cost_theta;
-      if (q.low_rank)
-        q.rows.middleRows(static_cast<Index>(b) * N * nc, N * nc) = std::sqrt(scale) * weighted;
       q.g.noalias() += scale * (weighted.transpose() * ws.cost_residual);
     }
 
@@ -300,6 +332,11 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
       relaxed_row_block(L.input_theta, tr.inputs, 0, N, ci, ws.input_shift, task.input_lower,
                         task.input_upper, q.blocks[block++]);
     }
+  }
+  q.row_norms.resize(q.blocks.size());
+  for (size_t b = 0; b < q.blocks.size(); ++b) {
+    q.row_norms[b].valid = false;  // the rows are new
+    q.blocks[b].norm_cache = &q.row_norms[b];
   }
   if (single) {
     syrk_lower_add(rows_single.data(), cost_rows, k, rows_single.outerStride(),

@@ -31,7 +31,8 @@ struct QuadraticModel {
   Vector g;
   double c0 = 0;
   std::vector<RowBlock> blocks;  ///< rows point into UpdateWorkspace::lifted (read only)
-  int used_blocks = 0;           ///< blocks[0 .. used_blocks) belong to the current batch
+  /// blocks[b]'s row norms: computed by this update's first QP solve, reused by its others.
+  std::vector<RowNormCache> row_norms;
   /// q(z); Hz (k) and Az (cost_rows) are scratch.
   double value(const Vector& z, Vector& Hz, Vector& Az) const;
 };
@@ -59,10 +60,11 @@ struct UpdateWorkspace {
   std::vector<Vector> start;             ///< the start each rollout is predicted from
   std::vector<LinearizationTimings> timings;
   // Quadratic model building (one rollout at a time).
-  /// √w ⊙ M_θ cost rows of the batch, rollout after rollout: (B·N·|cost|) × k (one SYRK
-  /// over all of them: a depth of B·N·|cost| keeps the k × k update of H memory-cheap).
+  /// Dense form: √w ⊙ M_θ cost rows of the batch, rollout after rollout: (B·N·|cost|) × k (one
+  /// SYRK over all of them: a depth of B·N·|cost| keeps the k × k update of H memory-cheap).
   Matrix weighted_cost_rows;
   Eigen::MatrixXf weighted_cost_rows_single;  ///< the same in float32 (hessian_precision single)
+  std::vector<Matrix> low_rank_chunks;  ///< low-rank form: per thread, column chunks of them
   Eigen::MatrixXf hessian_single;  ///< lower triangle of H in float32 (same), then of G (add_damping)
   Vector cost_residual;       ///< √w ⊙ (x_meas + M_x0 x̂0 − x_ref): N·|cost|
   Vector cost_row_weight;     ///< √w per cost row: N·|cost|

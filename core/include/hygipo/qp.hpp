@@ -73,6 +73,16 @@ struct QpSettings {
   void validate() const;
 };
 
+/// Caller-owned storage for one block's row norms |C_r|₂, which the solvers' row checks use to
+/// skip rows that cannot be violated. With `valid` false, the next solve that checks the block
+/// computes them (during its first product over the rows) and stores them here; with `valid`
+/// true they are used as stored, by every later solve and by both phases of the dense solver.
+/// Whoever changes the rows resets `valid`.
+struct RowNormCache {
+  Vector norms;
+  bool valid = false;
+};
+
 /// Row constraints lo ≤ rows·z ≤ hi, given in blocks so the caller need not concatenate.
 struct RowBlock {
   const Matrix* rows = nullptr;
@@ -80,6 +90,9 @@ struct RowBlock {
   /// > 0: rows r, r + stride, r + 2·stride, … are one quantity over consecutive time steps (only
   /// the peak of a run of violations becomes a candidate); 0: rows are unrelated.
   Index stride = 0;
+  /// Optional (one per block): keeps the row norms from one solve to the next. Null: each
+  /// solve computes them again.
+  RowNormCache* norm_cache = nullptr;
 };
 
 enum class QpStatus { Solved, MaxIterations, Infeasible, NotFinite, Failed };

@@ -22,7 +22,10 @@ void RowCandidates::begin(const std::vector<RowBlock>& blocks, Index n) {
     if (ref.segment_values.size() < m) ref.segment_values.resize(m);
     ref.segments.reserve(static_cast<size_t>(m));
     if (ref.at.size() != n) ref.at.resize(n);
-    ref.valid = ref.has_norms = false;
+    ref.valid = false;
+    const RowNormCache* cache = blocks[b].norm_cache;
+    ref.has_norms = cache != nullptr && cache->valid && cache->norms.size() == m;
+    if (ref.has_norms) ref.norms.head(m) = cache->norms;
   }
   if (rows_.cols() != n) rows_.resize(0, n);
   cand_.clear();
@@ -83,6 +86,12 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
     for (Index j = 0; j < n_; ++j) part += C.col(j).segment(r0, rows).cwiseAbs2();
     part = part.cwiseSqrt();
   };
+  const auto norms_done = [&] {
+    ref.has_norms = true;
+    if (blk.norm_cache == nullptr) return;
+    blk.norm_cache->norms = norms;
+    blk.norm_cache->valid = true;
+  };
   if (!ref.valid) {
     ref.valid = true;
     if (ref.has_norms) return evaluate_all();
@@ -96,7 +105,7 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
       values.segment(r0, rows).noalias() = C.middleRows(r0, rows) * z;
       norms_of(r0, rows);
     }
-    ref.has_norms = true;
+    norms_done();
     ref.at = z;
     ref.at_norm = z.norm();
     for (Index r = 0; r < m; ++r) viol[r] = side(r, values[r]);
@@ -104,7 +113,7 @@ void RowCandidates::violations(size_t b, const Vector& z, double tol) {
   }
   if (!ref.has_norms) {
     norms_of(0, m);
-    ref.has_norms = true;
+    norms_done();
   }
   // |fl(C_r z) − C_r z| ≤ γ |C_r|₂ |z|₂ with γ = n·u/(1 − n·u); doubled here, and the computed
   // norms inflated, for the roundoff of the norms and of |z − z₀|₂.

@@ -45,7 +45,8 @@ struct Constraint {
 /// the candidates are evaluated. Storage is kept across begin() calls.
 ///
 /// A full check skips the rows that cannot be violated. Each block keeps the values v₀ = C z₀
-/// of its last complete evaluation and its row norms |C_r|₂ (both from this begin() on). By
+/// of its last complete evaluation (from this begin() on) and its row norms |C_r|₂ (from this
+/// begin() on, or from the block's RowNormCache, which the first evaluation fills). By
 /// Cauchy–Schwarz, C_r z ≤ C_r z₀ + |C_r|₂ |z − z₀|₂ (and likewise below), so a row whose
 /// violation at z₀ plus |C_r|₂ (|z − z₀|₂ + roundoff of both evaluations) is within the
 /// tolerance is not violated at z. The other rows are evaluated by one pass over the block's
