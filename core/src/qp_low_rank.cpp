@@ -24,6 +24,9 @@ namespace {
 constexpr Index kGatherColumns = 256;
 /// Columns of A per task of the parallel product Aᵀv (fixed, for thread-count independence).
 constexpr Index kProductChunk = 2048;
+/// A refresh (Impl::refresh) takes each column chunk this many bytes of A at a time, so that
+/// the columns read for Aᵀν are still in cache (L2) for their part of Az.
+constexpr Index kRefreshBytes = Index{512} << 10;
 /// Armijo sufficient-increase fraction and the number of step halvings tried.
 constexpr double kArmijoFraction = 1e-4;
 constexpr int kMaxHalvings = 50;
@@ -66,6 +69,7 @@ struct LowRankQpSolver::Impl {
   Index gram_updates = 0;  ///< columns added/removed since the last rebuild
   Matrix gather;
   Matrix partial_products;  ///< m × (column chunks): the chunks' parts of Av
+  std::vector<double> chunk_box_parts;  ///< refresh(): the chunks' parts of φ's box part
   // Newton iteration buffers.
   Vector s, z, dir_s, Az, grad, step, s_trial, z_trial, inv_d;
   Matrix K_store, CwT_store, A_CwT_store;  ///< capacity buffers; the used parts are blocks
@@ -160,10 +164,44 @@ struct LowRankQpSolver::Impl {
     for (Index c = 1; c < chunks; ++c) out += partial_products.col(c);
   }
 
-  void compute_s(const Vector& nu_in, const Eigen::Ref<const Vector>& kappa_in, Vector& s_out) const {
-    minus_transposed_product(nu_in, s_out);
-    s_out -= *g;
-    if (w() > 0) s_out.noalias() -= Cw.topRows(w()).transpose() * kappa_in;
+  /// s = −(g + Aᵀν + C_Wᵀκ), z = clip(s ⊘ d, lb, ub) and Az from scratch, in one pass over A:
+  /// each fixed column chunk (on the threads) is taken a few columns at a time, whose entries of
+  /// s and z are formed and whose part of Az is added while they are in cache. Returns φ's box
+  /// part, summed per chunk and then over the chunks in order (the same for every thread count).
+  double refresh(const Vector& lb, const Vector& ub) {
+    const Index chunks = partial_products.cols();
+    const Index step_columns =
+        std::clamp<Index>(kRefreshBytes / (static_cast<Index>(sizeof(double)) * std::max<Index>(m, 1)) / 8 * 8, 8,
+                          kProductChunk);
+    const Vector& dv = *d;
+    detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
+      const Index j0 = c * kProductChunk, end = std::min(j0 + kProductChunk, n);
+      auto part = partial_products.col(c);
+      part.setZero();
+      double box = 0;
+      for (Index b0 = j0; b0 < end; b0 += step_columns) {
+        const Index len = std::min(step_columns, end - b0);
+        const auto columns = A->middleCols(b0, len);
+        auto sb = s.segment(b0, len);
+        sb.noalias() = columns.transpose() * nu;
+        sb = -sb - g->segment(b0, len);
+        if (w() > 0) sb.noalias() -= Cw.topRows(w()).middleCols(b0, len).transpose() * kap();
+        for (Index i = b0; i < b0 + len; ++i) {
+          const double zi = std::clamp(s[i] / dv[i], lb[i], ub[i]);
+          z[i] = zi;
+          box += 0.5 * dv[i] * zi * zi - s[i] * zi;
+        }
+        part.noalias() += columns * z.segment(b0, len);
+      }
+      chunk_box_parts[static_cast<size_t>(c)] = box;
+    });
+    Az = partial_products.col(0);
+    double box_part = chunk_box_parts[0];
+    for (Index c = 1; c < chunks; ++c) {
+      Az += partial_products.col(c);
+      box_part += chunk_box_parts[static_cast<size_t>(c)];
+    }
+    return box_part;
   }
 
   double phi(const Vector& nu_in, const Eigen::Ref<const Vector>& kappa_in, double box_part) const {
@@ -392,9 +430,7 @@ struct LowRankQpSolver::Impl {
         }
         exact = true;
       } else if (it == 0 || it % kRefreshIterations == 0 || !carried) {
-        compute_s(nu, kap(), s);
-        box_part = inner(s, lb, ub, z);
-        product(z, Az);
+        box_part = refresh(lb, ub);
         exact = true;
       } else {
         s.swap(s_trial);
@@ -569,6 +605,7 @@ void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g, i
   for (Vector* v : {&s.s, &s.z, &s.dir_s, &s.s_trial, &s.z_trial, &s.z_prev}) v->resize(s.n);
   s.Az.resize(s.m);
   s.partial_products.resize(s.m, (s.n + kProductChunk - 1) / kProductChunk);
+  s.chunk_box_parts.resize(static_cast<size_t>(s.partial_products.cols()));
 }
 
 QpResult LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
