@@ -478,7 +478,8 @@ TEST(Qp, RowNormCachesChangeNoSolutionAndHoldTheNorms) {
       ASSERT_EQ(with_cache.status, QpStatus::Solved);
       EXPECT_EQ(plain.iterations, with_cache.iterations);
       EXPECT_EQ(plain.row_checks, with_cache.row_checks);
-      EXPECT_EQ(0, std::memcmp(plain.z.data(), with_cache.z.data(), sizeof(double) * plain.z.size()));
+      EXPECT_EQ(0, std::memcmp(plain.z.data(), with_cache.z.data(),
+                               sizeof(double) * plain.z.size()));
       active_rows += plain.active_rows;
       for (size_t b = 0; b < caches.size(); ++b) {
         ASSERT_TRUE(caches[b].valid);
@@ -486,7 +487,8 @@ TEST(Qp, RowNormCachesChangeNoSolutionAndHoldTheNorms) {
         EXPECT_LT((caches[b].norms - truth).lpNorm<Eigen::Infinity>(), 1e-14 * truth.maxCoeff());
       }
       if (radius == 0.05) {
-        for (RowNormCache& c : caches) c.norms.setConstant(-1.0), c.valid = false;  // the rows changed
+        // As if the rows had changed: the next solve must fill the caches again.
+        for (RowNormCache& c : caches) c.norms.setConstant(-1.0), c.valid = false;
       }
     }
     EXPECT_GT(active_rows, 0);  // the row checks mattered

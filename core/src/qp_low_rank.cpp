@@ -170,9 +170,9 @@ struct LowRankQpSolver::Impl {
   /// part, summed per chunk and then over the chunks in order (the same for every thread count).
   double refresh(const Vector& lb, const Vector& ub) {
     const Index chunks = partial_products.cols();
+    const Index column_bytes = static_cast<Index>(sizeof(double)) * std::max<Index>(m, 1);
     const Index step_columns =
-        std::clamp<Index>(kRefreshBytes / (static_cast<Index>(sizeof(double)) * std::max<Index>(m, 1)) / 8 * 8, 8,
-                          kProductChunk);
+        std::clamp<Index>(kRefreshBytes / column_bytes / 8 * 8, 8, kProductChunk);
     const Vector& dv = *d;
     detail::parallel_for(threads, static_cast<int>(chunks), [&](int c) {
       const Index j0 = c * kProductChunk, end = std::min(j0 + kProductChunk, n);
