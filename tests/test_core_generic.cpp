@@ -716,6 +716,37 @@ TEST(Blas, BlockedCholeskyIsExactAndTheSameForEveryThreadCount) {
   }
 }
 
+// The float32 factorization (the low-rank QP's Newton matrix): L Lᵀ within float32 roundoff of
+// A, the same bits for every thread count, and indefinite matrices refused.
+TEST(Blas, SingleBlockedCholeskyIsWithinItsRoundoffAndTheSameForEveryThreadCount) {
+  use_single_threaded_blas();
+  for (const int n : {7, 2 * kSyrkPanel + 41, 5 * kSyrkPanel + 3}) {
+    Rng rng(static_cast<std::uint64_t>(n), 2);
+    Matrix V(n + 5, n);
+    for (Index i = 0; i < V.size(); ++i) V.data()[i] = rng.uniform(-1.0, 1.0);
+    const Matrix A = V.transpose() * V + Matrix::Identity(n, n);
+    Eigen::MatrixXf padded = Eigen::MatrixXf::Constant(n + 3, n, 42.0f);
+    padded.topRows(n) = A.cast<float>();
+    Eigen::MatrixXf one = padded;
+    ASSERT_TRUE(cholesky_lower_in_place(one.data(), n, one.outerStride(), 1));
+    const Matrix L = one.topRows(n).cast<double>().triangularView<Eigen::Lower>();
+    // Backward error of a Cholesky factorization: |LLᵀ − A| ≤ c·n·u·|A| with u = 2⁻²⁴.
+    const double bound = 4.0 * n * std::ldexp(1.0, -24) * A.lpNorm<Eigen::Infinity>();
+    EXPECT_LT((L * L.transpose() - A).lpNorm<Eigen::Infinity>(), bound) << "n = " << n;
+    EXPECT_GT((L * L.transpose() - A).lpNorm<Eigen::Infinity>(), 0.0);  // it is float32
+    for (Index j = 0; j < n; ++j) ASSERT_EQ(one(n, j), 42.0f);
+    for (const int threads : {2, 3}) {
+      Eigen::MatrixXf many = padded;
+      ASSERT_TRUE(cholesky_lower_in_place(many.data(), n, many.outerStride(), threads));
+      EXPECT_EQ(std::memcmp(one.data(), many.data(), sizeof(float) * one.size()), 0)
+          << "n = " << n << ", threads = " << threads;
+    }
+    Eigen::MatrixXf indefinite = A.cast<float>();
+    indefinite(n / 2, n / 2) = -1.0f;
+    EXPECT_FALSE(cholesky_lower_in_place(indefinite.data(), n, indefinite.outerStride(), 2));
+  }
+}
+
 // The dense update's elementwise passes over k × k matrices: the threaded, chunked lower
 // triangle and the tiled mirror give bitwise the plain Eigen loops' results, on sizes that are
 // and are not multiples of the chunk, for 1 and 2 threads; the lower pass leaves the strict

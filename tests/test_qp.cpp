@@ -432,6 +432,60 @@ TEST(Qp, LowRankFormReportsBadDataAndIterationLimits) {
   EXPECT_EQ(to_string(QpFailure::DualLineSearch), "dual_line_search");
 }
 
+// The block phase holds each working row on the side it was violated on, as an inequality:
+// with its multiplier at 0 the box pass may carry z through the row's interval and past its
+// other bound. On this problem (found by the test below) the block phase once reported such a
+// point as solved, 0.058 beyond a row's lower bound; the row must hold its other side (here
+// the block phase then meets dependent rows and the exact phase finishes).
+TEST(Qp, BlockPhaseHoldsTheOtherSideOfAWorkingRow) {
+  const RandomQp p = make_problem(201, 120, 30, 60, 0.3, false, 1.0);
+  RandomQp q = p;
+  q.lb.setConstant(-0.1);
+  q.ub.setConstant(0.1);
+  for (auto& b : q.blocks) b.rows = b.rows == &p.C1 ? &q.C1 : &q.C2;
+  const QpResult r = solve_qp(q.H, q.g, q.lb, q.ub, q.blocks, QpSettings{});
+  EXPECT_TRUE(r.used_box_pass);
+  expect_kkt(q, r, 1e-7);
+  EXPECT_LE(r.max_row_violation, QpSettings{}.row_violation_tol);
+  EXPECT_NEAR(r.objective, reference_objective(q), 1e-7 * (1 + std::abs(r.objective)));
+}
+
+// The low-rank form's Newton matrix in float32 (the default) or double: only the path differs.
+// Both solve the QP to the same KKT accuracy and objective (the dense solver's), and the result
+// says which precision ran.
+TEST(Qp, LowRankNewtonMatrixPrecisionsSolveTheSameQp) {
+  for (int seed = 0; seed < 6; ++seed)
+    for (const double damping : {1.0, 0.01}) {
+      SCOPED_TRACE("seed " + std::to_string(seed) + ", damping " + std::to_string(damping));
+      const RandomQp p = make_problem(static_cast<std::uint64_t>(200 + seed), 120, 30, 60,
+                                      seed % 2 == 0 ? 1.0 : 0.3, false, damping);
+      const Vector d = Vector::Constant(p.H.rows(), p.damping);
+      for (const char* precision : {"single", "double"}) {
+        SCOPED_TRACE(precision);
+        QpSettings settings;
+        settings.low_rank_newton_precision = precision;
+        LowRankQpSolver solver;
+        solver.setup(p.V, d, p.g);
+        for (const double radius : {0.1, 0.01}) {
+          RandomQp q = p;
+          q.lb.setConstant(-radius);
+          q.ub.setConstant(radius);
+          for (auto& b : q.blocks) b.rows = b.rows == &p.C1 ? &q.C1 : &q.C2;
+          const QpResult r = solver.solve(q.lb, q.ub, q.blocks, settings);
+          EXPECT_EQ(r.used_double_newton, std::string(precision) == "double");
+          expect_kkt(q, r, 1e-7);
+          const QpResult dense = solve_qp(q.H, q.g, q.lb, q.ub, q.blocks, QpSettings{});
+          expect_kkt(q, dense, 1e-7);
+          EXPECT_NEAR(r.objective, reference_objective(q), 1e-7 * (1 + std::abs(dense.objective)));
+          EXPECT_NEAR(r.objective, dense.objective, 1e-9 * (1 + std::abs(dense.objective)));
+        }
+      }
+    }
+  QpSettings bad;
+  bad.low_rank_newton_precision = "half";
+  EXPECT_THROW(bad.validate(), SettingError);
+}
+
 // The low-rank form's parallel products and Gram updates use fixed chunks: the same solution,
 // bit for bit, for 1 and 2 threads (A of 3000 columns spans two chunks).
 TEST(Qp, LowRankFormIsTheSameForEveryThreadCount) {

@@ -17,8 +17,12 @@ void sgemm_(const char* transa, const char* transb, const int* m, const int* n, 
             const float* alpha, const float* a, const int* lda, const float* b, const int* ldb,
             const float* beta, float* c, const int* ldc);
 void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* info);
+void spotrf_(const char* uplo, const int* n, float* a, const int* lda, int* info);
 void dtrsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m,
             const int* n, const double* alpha, const double* a, const int* lda, double* b,
+            const int* ldb);
+void strsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m,
+            const int* n, const float* alpha, const float* a, const int* lda, float* b,
             const int* ldb);
 void dpotri_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void openblas_set_num_threads(int num_threads);
@@ -30,13 +34,48 @@ void use_single_threaded_blas() { openblas_set_num_threads(1); }
 
 namespace {
 
+// The factorization's LAPACK/BLAS calls in each precision, so that one panel code serves both.
+void potrf_call(const int* n, double* a, const int* lda, int* info) {
+  dpotrf_("L", n, a, lda, info);
+}
+void potrf_call(const int* n, float* a, const int* lda, int* info) {
+  spotrf_("L", n, a, lda, info);
+}
+void trsm_rlt_call(const int* m, const int* n, const double* alpha, const double* a,
+                   const int* lda, double* b, const int* ldb) {
+  dtrsm_("R", "L", "T", "N", m, n, alpha, a, lda, b, ldb);
+}
+void trsm_rlt_call(const int* m, const int* n, const float* alpha, const float* a, const int* lda,
+                   float* b, const int* ldb) {
+  strsm_("R", "L", "T", "N", m, n, alpha, a, lda, b, ldb);
+}
+void syrk_ln_call(const int* n, const int* k, const double* alpha, const double* a,
+                  const int* lda, const double* beta, double* c, const int* ldc) {
+  dsyrk_("L", "N", n, k, alpha, a, lda, beta, c, ldc);
+}
+void syrk_ln_call(const int* n, const int* k, const float* alpha, const float* a, const int* lda,
+                  const float* beta, float* c, const int* ldc) {
+  ssyrk_("L", "N", n, k, alpha, a, lda, beta, c, ldc);
+}
+void gemm_nt_call(const int* m, const int* n, const int* k, const double* alpha, const double* a,
+                  const int* lda, const double* b, const int* ldb, const double* beta, double* c,
+                  const int* ldc) {
+  dgemm_("N", "T", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+void gemm_nt_call(const int* m, const int* n, const int* k, const float* alpha, const float* a,
+                  const int* lda, const float* b, const int* ldb, const float* beta, float* c,
+                  const int* ldc) {
+  sgemm_("N", "T", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+
 /// The blocked factorization's operations, on panels of kSyrkPanel columns: at step k the
 /// diagonal block is factored (potrf), the panel below it solved in fixed row chunks (trsm),
 /// and the trailing column panels updated one by one (update). Each operation is one fixed
 /// sequence of BLAS calls, so the factor depends neither on the order in which independent
 /// ones run nor on the thread count.
+template <class Scalar>
 struct CholeskyPanels {
-  double* data;
+  Scalar* data;
   Index n, lda;
   int ld;
   Index panels() const { return (n + kSyrkPanel - 1) / kSyrkPanel; }
@@ -45,34 +84,34 @@ struct CholeskyPanels {
   /// Rows below step k's diagonal block, and the row chunks (= trailing panels) they form.
   int below(Index k) const { return static_cast<int>(n - first(k) - width(k)); }
   int chunks(Index k) const { return (below(k) + kSyrkPanel - 1) / kSyrkPanel; }
-  double* diagonal(Index k) const { return data + first(k) * lda + first(k); }
+  Scalar* diagonal(Index k) const { return data + first(k) * lda + first(k); }
 
   bool potrf(Index k) const {
     const int b = width(k);
     int info = 0;
-    dpotrf_("L", &b, diagonal(k), &ld, &info);
+    potrf_call(&b, diagonal(k), &ld, &info);
     return info == 0;
   }
   /// Chunk c of the panel P below step k's diagonal block ← itself · L_kkᵀ⁻¹.
   void trsm(Index k, int c) const {
-    const double one = 1.0;
+    const Scalar one = 1;
     const int b = width(k), r0 = c * kSyrkPanel, rows = std::min(kSyrkPanel, below(k) - r0);
-    dtrsm_("R", "L", "T", "N", &rows, &b, &one, diagonal(k), &ld, diagonal(k) + b + r0, &ld);
+    trsm_rlt_call(&rows, &b, &one, diagonal(k), &ld, diagonal(k) + b + r0, &ld);
   }
   /// Trailing column panel k + 1 + p ← itself − P Pᵀ on its lower part (dsyrk on its diagonal
   /// block, dgemm below it).
   void update(Index k, int p) const {
-    const double one = 1.0, minus_one = -1.0;
+    const Scalar one = 1, minus_one = -1;
     const int b = width(k), rows_below = below(k);
-    const double* P = diagonal(k) + b;
-    double* T = data + (first(k) + b) * lda + (first(k) + b);
+    const Scalar* P = diagonal(k) + b;
+    Scalar* T = data + (first(k) + b) * lda + (first(k) + b);
     const int j0 = p * kSyrkPanel, w = std::min(kSyrkPanel, rows_below - j0);
     const int rest = rows_below - j0 - w;
-    double* diagonal_block = T + static_cast<Index>(j0) * lda + j0;
-    dsyrk_("L", "N", &w, &b, &minus_one, P + j0, &ld, &one, diagonal_block, &ld);
+    Scalar* diagonal_block = T + static_cast<Index>(j0) * lda + j0;
+    syrk_ln_call(&w, &b, &minus_one, P + j0, &ld, &one, diagonal_block, &ld);
     if (rest > 0)
-      dgemm_("N", "T", &rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
-             diagonal_block + w, &ld);
+      gemm_nt_call(&rest, &w, &b, &minus_one, P + j0 + w, &ld, P + j0, &ld, &one,
+                   diagonal_block + w, &ld);
   }
 };
 
@@ -85,8 +124,9 @@ struct CholeskyTask {
 
 }  // namespace
 
-bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
-  const CholeskyPanels f{data, n, lda, static_cast<int>(lda)};
+template <class Scalar>
+bool blocked_cholesky(Scalar* data, Index n, Index lda, int threads) {
+  const CholeskyPanels<Scalar> f{data, n, lda, static_cast<int>(lda)};
   const Index P = f.panels();
   if (threads <= 1 || P <= 1) {
     for (Index k = 0; k < P; ++k) {
@@ -178,6 +218,14 @@ bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
     }
   }
   return !failed.load();
+}
+
+bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads) {
+  return blocked_cholesky(data, n, lda, threads);
+}
+
+bool cholesky_lower_in_place(float* data, Index n, Index lda, int threads) {
+  return blocked_cholesky(data, n, lda, threads);
 }
 
 bool cholesky_inverse_in_place(double* data, Index n, Index lda) {

@@ -173,7 +173,7 @@ void QpSolver::Impl::solve(const Vector& lb, const Vector& ub, const std::vector
   res.block_phase_exit = QpFailure::None;
   res.objective = 0;
   res.iterations = res.active_rows = res.active_bounds = res.row_checks = 0;
-  res.used_box_pass = res.used_inverse = false;
+  res.used_box_pass = res.used_inverse = res.used_double_newton = false;
   res.max_row_violation = res.max_box_violation = 0;
   res.row_duals.resize(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b) res.row_duals[b].setZero(blocks[b].lo.size());

@@ -62,12 +62,20 @@ struct LowRankQpSolver::Impl {
   std::vector<WorkingRow> working;
   Vector kappa;  ///< κ of the working rows in its head(|W|) (capacity grows)
   RowMatrix Cw;  ///< the working rows, |W| × n (capacity grows)
-  // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`.
+  // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`: in float32 (`gram_single`,
+  // twice the double rate) unless a float32 Newton matrix was not positive definite since the
+  // last setup(), then in double (`gram`, allocated then). Only the Newton matrix K is built
+  // from it, not φ or its gradient: K is the SPD metric of each ascent step, so its precision
+  // changes the path, never the stopping test on the exact ∇φ (docs/algorithm.md).
+  Eigen::MatrixXf gram_single, K_single;  ///< K_single: the ν block of K in float32
   Matrix gram;
+  bool single_gram = true;
+  bool single_failed = false;  ///< a float32 Newton matrix was not positive definite
   std::vector<char> gram_free, is_free;
   bool gram_valid = false;
   Index gram_updates = 0;  ///< columns added/removed since the last rebuild
   Matrix gather;
+  Eigen::MatrixXf gather_single;
   Matrix partial_products;  ///< m × (column chunks): the chunks' parts of Av
   std::vector<double> chunk_box_parts;  ///< refresh(): the chunks' parts of φ's box part
   // Newton iteration buffers.
@@ -121,7 +129,10 @@ struct LowRankQpSolver::Impl {
     qp_y.resize(cap);
     sign_qp.reserve(cap);
     W_store.resize(f_cap, cap);
-    if (buffers_m != m) gather.resize(kGatherColumns, m);
+    if (buffers_m != m) {
+      gather.resize(kGatherColumns, m);
+      gather_single.resize(kGatherColumns, m);
+    }
     row_capacity = cap;
     buffers_m = m;
   }
@@ -210,12 +221,22 @@ struct LowRankQpSolver::Impl {
     return v;
   }
 
-  /// Adds sign · Σ_{j∈cols} A_j A_jᵀ / d_j to the lower triangle of `gram`.
+  /// Adds sign · Σ_{j∈cols} A_j A_jᵀ / d_j to the lower triangle of the Gram matrix.
   void gram_add(const std::vector<Index>& cols, double sign) {
     for (size_t c0 = 0; c0 < cols.size(); c0 += kGatherColumns) {
       const auto width = static_cast<Index>(std::min<size_t>(kGatherColumns, cols.size() - c0));
       // Gathered as rows (width × m), so that gram += sign·gatherᵀgather runs in parallel
       // panels (syrk_lower_add: the same result for every thread count).
+      if (single_gram) {
+        for (Index c = 0; c < width; ++c) {
+          const Index j = cols[c0 + c];
+          gather_single.row(c) = (A->col(j).transpose() * std::sqrt(inv_d[j])).cast<float>();
+        }
+        syrk_lower_add(gather_single.data(), width, m, gather_single.outerStride(),
+                       static_cast<float>(sign), gram_single.data(), gram_single.outerStride(),
+                       threads);
+        continue;
+      }
       for (Index c = 0; c < width; ++c) {
         const Index j = cols[c0 + c];
         gather.row(c) = A->col(j).transpose() * std::sqrt(inv_d[j]);
@@ -239,7 +260,10 @@ struct LowRankQpSolver::Impl {
     // one rebuild's worth of roundoff.
     if (!gram_valid || changed >= static_cast<Index>(all_free.size()) ||
         gram_updates + changed > n) {
-      gram.setZero();
+      if (single_gram)
+        gram_single.setZero();
+      else
+        gram.setZero();
       gram_add(all_free, 1.0);
       gram_updates = 0;
     } else {
@@ -299,8 +323,28 @@ struct LowRankQpSolver::Impl {
     const Index wn = w(), q = m + wn;
     update_gram();
     auto K = K_store.topLeftCorner(q, q);
-    K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
-    K.topLeftCorner(m, m).diagonal().array() += 1.0;
+    // The ν block I + A_F D_F⁻¹ A_Fᵀ (eigenvalues ≥ 1) is factored in the Gram matrix's
+    // precision; a float32 factor is widened into K for the solves below.
+    if (single_gram) {
+      auto K_nu = K_single.topLeftCorner(m, m);
+      K_nu.triangularView<Eigen::Lower>() = gram_single.triangularView<Eigen::Lower>();
+      K_nu.diagonal().array() += 1.0f;
+      if (!cholesky_lower_in_place(K_single.data(), m, K_single.outerStride(), threads)) {
+        // The float32 Gram matrix's roundoff (accumulated over its updates) outweighed the
+        // identity: from here to the next setup() it is kept in double, rebuilt now.
+        single_failed = true;
+        use_gram_precision(false);
+        return newton_step_row_space();
+      }
+      K.topLeftCorner(m, m).triangularView<Eigen::Lower>() =
+          K_nu.cast<double>().triangularView<Eigen::Lower>();
+    } else {
+      K.topLeftCorner(m, m).triangularView<Eigen::Lower>() = gram.triangularView<Eigen::Lower>();
+      K.topLeftCorner(m, m).diagonal().array() += 1.0;
+      if (!cholesky_lower_in_place(K_store.data(), m, K_store.outerStride(), threads))
+        return QpFailure::ReducedNotPositiveDefinite;
+    }
+    const auto L = K.topLeftCorner(m, m).triangularView<Eigen::Lower>();
     if (wn > 0) {
       const auto nf = static_cast<Index>(free_idx.size());
       if (CwT_store.rows() < nf || CwT_store.cols() < wn)
@@ -315,18 +359,25 @@ struct LowRankQpSolver::Impl {
       A_CwT.setZero();
       for (Index i = 0; i < nf; ++i)
         A_CwT.noalias() += A->col(free_idx[static_cast<size_t>(i)]) * CwT_scaled.row(i);
-      K.bottomLeftCorner(wn, m) = A_CwT.transpose();
+      // Block Cholesky K = [L 0; Yᵀ L_S]: Yᵀ = K_κν L⁻ᵀ, and the κ block's Schur complement
+      // S = K_κκ − YᵀY (lower triangle), with K_κκ = C_W,F D_F⁻¹ C_W,Fᵀ + δI.
+      auto Yt = K.bottomLeftCorner(wn, m);
+      Yt = A_CwT.transpose();
+      L.transpose().solveInPlace<Eigen::OnTheRight>(Yt);
+      auto S = kappa_schur.topLeftCorner(wn, wn);
       for (Index c = 0; c < wn; ++c)
         for (Index c2 = 0; c2 <= c; ++c2) {
           double v = 0;
           for (Index i = 0; i < nf; ++i) v += Cw(c, free_idx[static_cast<size_t>(i)]) * CwT_scaled(i, c2);
-          K(m + c, m + c2) = v;
+          S(c, c2) = v - Yt.row(c).dot(Yt.row(c2));
         }
-      K.bottomRightCorner(wn, wn).diagonal().array() += row_block_shift();
+      S.diagonal().array() += row_block_shift();
+      // S must be positive definite (checked on a copy by its factorization).
+      auto S_factor = K.bottomRightCorner(wn, wn);
+      S_factor.triangularView<Eigen::Lower>() = S.triangularView<Eigen::Lower>();
+      if (!cholesky_lower_in_place(&K(m, m), wn, K_store.outerStride(), 1))
+        return QpFailure::ReducedNotPositiveDefinite;
     }
-    if (!cholesky_lower_in_place(K_store.data(), q, K_store.outerStride(), threads))
-      return QpFailure::ReducedNotPositiveDefinite;
-    const auto L = K.topLeftCorner(m, m).triangularView<Eigen::Lower>();
     auto u = step.head(m);
     u = grad.head(m);
     L.solveInPlace(u);
@@ -335,12 +386,9 @@ struct LowRankQpSolver::Impl {
       auto b = kappa_rhs.head(wn);
       b = grad.segment(m, wn);
       b.noalias() -= Yt * u;
-      const auto Ls = K.bottomRightCorner(wn, wn);
-      auto S = kappa_schur.topLeftCorner(wn, wn);
-      for (Index i = 0; i < wn; ++i)
-        for (Index j = 0; j <= i; ++j) S(i, j) = Ls.row(i).head(j + 1).dot(Ls.row(j).head(j + 1));
       auto dkappa = step.segment(m, wn);
-      if (!constrained_kappa_step(S, b, dkappa)) return QpFailure::ReducedNotPositiveDefinite;
+      if (!constrained_kappa_step(kappa_schur.topLeftCorner(wn, wn), b, dkappa))
+        return QpFailure::ReducedNotPositiveDefinite;
       u.noalias() -= Yt.transpose() * dkappa;
     }
     L.transpose().solveInPlace(u);
@@ -534,6 +582,18 @@ struct LowRankQpSolver::Impl {
     kappa[r] = 0;
   }
 
+  /// Switches the Gram matrix to float32 (single) or double; a switch rebuilds it at its next use.
+  void use_gram_precision(bool single) {
+    if (single != single_gram) gram_valid = false;
+    single_gram = single;
+    if (single) {
+      if (gram_single.rows() != m) gram_single.resize(m, m);
+      if (K_single.rows() != m) K_single.resize(m, m);
+    } else if (gram.rows() != m) {
+      gram.resize(m, m);
+    }
+  }
+
   void reset_dual() {
     nu.setZero(m);
     working.clear();
@@ -597,7 +657,8 @@ void LowRankQpSolver::setup(const Matrix& A, const Vector& d, const Vector& g, i
   s.finite = A.allFinite() && d.allFinite() && g.allFinite();
   s.positive = (d.array() > 0).all();
   s.reset_dual();
-  s.gram.resize(s.m, s.m);
+  s.single_failed = false;
+  s.single_gram = false;  // the first solve's use_gram_precision sizes the Gram matrix
   s.gram_valid = false;
   s.gram_free.assign(static_cast<size_t>(s.n), 0);
   s.is_free.assign(static_cast<size_t>(s.n), 0);
@@ -625,6 +686,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
   out.iterations = 0;
   out.active_rows = out.active_bounds = out.row_checks = 0;
   out.used_box_pass = out.used_inverse = false;
+  out.used_double_newton = !s.single_gram;
   out.max_row_violation = out.max_box_violation = 0;
   out.objective = 0;
   out.z.setZero(s.n);
@@ -642,6 +704,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
     out.status = status_of(out.failure);
     return;
   }
+  s.use_gram_precision(settings.low_rank_newton_precision == "single" && !s.single_failed);
   int iterations = 0, row_checks = 0;
   // Warm start: ν, κ and the working rows of the previous box (rows with κ = 0 are inactive).
   const bool warm = s.nu.squaredNorm() > 0 || s.w() > 0;
@@ -652,6 +715,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
     f = s.rounds(lb, ub, blocks, settings, iterations, row_checks);
   }
   out.iterations = iterations;
+  out.used_double_newton = !s.single_gram;
   out.failure = f;
   out.status = status_of(f);
   if (f != QpFailure::None) {

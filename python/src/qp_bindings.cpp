@@ -68,6 +68,7 @@ void register_qp_api(py::module_& m) {
         out["block_phase_exit"] = to_string(result.block_phase_exit);
         out["used_box_pass"] = result.used_box_pass;
         out["used_inverse"] = result.used_inverse;
+        out["used_double_newton"] = result.used_double_newton;
         out["row_checks"] = result.row_checks;
         out["active_rows"] = result.active_rows;
         out["active_bounds"] = result.active_bounds;

@@ -33,6 +33,8 @@ bool cholesky_lower_in_place(Matrix& A);
 /// the panel below in fixed row chunks, the trailing update as in syrk_lower_add), the panels'
 /// pieces spread over `threads` OpenMP threads: bitwise the same factor for every `threads`.
 bool cholesky_lower_in_place(double* data, Index n, Index lda, int threads);
+/// The same in single precision (spotrf, strsm, ssyrk, sgemm): about twice the double rate.
+bool cholesky_lower_in_place(float* data, Index n, Index lda, int threads);
 /// H⁻¹ from its Cholesky factor: `data` (n × n, leading dimension lda) holds L in its lower
 /// triangle on entry and H⁻¹ = L⁻ᵀL⁻¹ in full (both triangles) on return (LAPACK dpotri,
 /// 2n³/3 flops, then the lower triangle mirrored). False when L is singular.

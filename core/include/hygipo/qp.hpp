@@ -42,6 +42,11 @@ struct QpSettings {
   /// Newton iterations per working-row round of the low-rank form (hygipo/qp_low_rank.hpp);
   /// it converges in ~5–30 on update QPs.
   int low_rank_max_newton = 200;
+  /// Precision of the low-rank form's Newton matrix I + A_F D_F⁻¹ A_Fᵀ (its Gram updates and
+  /// factorization): "single" (float32, about twice the double rate; the solver switches to
+  /// double until the next setup() if a float32 matrix is not positive definite) or "double".
+  /// φ and its gradient, and so the stopping test and the solution, are double either way.
+  std::string low_rank_newton_precision = "single";
   /// The box pass forms H⁻¹ (2n³/3 flops) for its range-space solves once its steps since setup
   /// have cost this many times as much more than they would have with it (rent or buy); 0
   /// forms it at the first step that it would make cheaper, +∞ never.
@@ -137,6 +142,9 @@ struct QpResult {
   int row_checks = 0;         ///< full passes over all rows
   bool used_box_pass = false;
   bool used_inverse = false;  ///< a range-space step gathered its Gram matrix from H⁻¹
+  /// Low-rank form: its Newton matrices were formed in double (low_rank_newton_precision
+  /// "double", or a float32 one was not positive definite since the last setup()).
+  bool used_double_newton = false;
   double max_row_violation = 0;
   double max_box_violation = 0;
   /// Duals at the solution: row duals per block (0 when inactive) and box duals, in the

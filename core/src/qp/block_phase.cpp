@@ -106,22 +106,43 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       cand.full_check(z, settings.row_violation_tol, excluded);
       found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
     }
+    const auto add_working = [&](const Constraint& c) {
+      const RowBlock& blk = blocks[c.block];
+      const Index k = m_rows;
+      ensure_rows(k + 1);
+      m_rows = k + 1;
+      ws.E_rows.row(k) = c.sign * blk.rows->row(c.index);
+      ws.e_rows[k] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+      ws.y_rows[k] = 0;
+      W.push_back(c);
+      in_w[c.block][c.index] = 1;
+    };
     if (found) {
       for (int joined = 0; found && joined < kRowsPerRound; ++joined) {
-        const RowBlock& blk = blocks[join.block];
-        const Index k = m_rows;
-        ensure_rows(k + 1);
-        m_rows = k + 1;
-        ws.E_rows.row(k) = join.sign * blk.rows->row(join.index);
-        ws.e_rows[k] = join.sign > 0 ? blk.hi[join.index] : -blk.lo[join.index];
-        ws.y_rows[k] = 0;
-        W.push_back(join);
-        in_w[join.block][join.index] = 1;
+        add_working(join);
         best = 0;
         found = cand.most_violated(z, settings.row_violation_tol, excluded, best, join);
       }
       continue;
     }
+    // A working row holds one side of its bounds as an inequality, and the checks above skip
+    // it: with y = 0 it may have passed its other bound (z moved through the interval). It then
+    // holds that side instead (its multiplier is 0, so the box pass's point is unchanged; with
+    // both sides in W their rows ±C_r would make its KKT systems singular). W rows are few.
+    bool flipped = false;
+    for (Index j = 0; j < m_rows; ++j) {
+      Constraint& c = W[static_cast<size_t>(j)];
+      const RowBlock& blk = blocks[c.block];
+      const double value = blk.rows->row(c.index).dot(z);
+      const bool violated = c.sign > 0 ? value < blk.lo[c.index] - settings.row_violation_tol
+                                       : value > blk.hi[c.index] + settings.row_violation_tol;
+      if (!violated || ws.y_rows[j] != 0) continue;
+      c.sign = -c.sign;
+      ws.E_rows.row(j) = -ws.E_rows.row(j);
+      ws.e_rows[j] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+      flipped = true;
+    }
+    if (flipped) continue;
     res.status = QpStatus::Solved;
     res.z = z;
     Vector& hz = ws.objective.hz;
@@ -136,7 +157,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
         ++res.active_bounds;
       }
     for (size_t j = 0; j < W.size(); ++j)
-      res.row_duals[W[j].block][W[j].index] = W[j].sign * ws.y_rows[static_cast<Index>(j)];
+      res.row_duals[W[j].block][W[j].index] += W[j].sign * ws.y_rows[static_cast<Index>(j)];
     for (Index j = 0; j < m_rows; ++j) res.active_rows += ws.y_rows[j] != 0;
     fill_objective_and_violations(hz, g, lb, ub, cand, res);
     return QpFailure::None;
