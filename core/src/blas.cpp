@@ -34,7 +34,27 @@ void use_single_threaded_blas() { openblas_set_num_threads(1); }
 
 namespace {
 
-// The factorization's LAPACK/BLAS calls in each precision, so that one panel code serves both.
+// The LAPACK/BLAS calls in each precision, so that one panel code (syrk_lower_add's and the
+// factorization's) serves both.
+void syrk_call(const int* n, const int* k, const double* alpha, const double* a, const int* lda,
+               const double* beta, double* c, const int* ldc) {
+  dsyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
+}
+void syrk_call(const int* n, const int* k, const float* alpha, const float* a, const int* lda,
+               const float* beta, float* c, const int* ldc) {
+  ssyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
+}
+void gemm_tn_call(const int* m, const int* n, const int* k, const double* alpha, const double* a,
+                  const int* lda, const double* b, const int* ldb, const double* beta, double* c,
+                  const int* ldc) {
+  dgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+void gemm_tn_call(const int* m, const int* n, const int* k, const float* alpha, const float* a,
+                  const int* lda, const float* b, const int* ldb, const float* beta, float* c,
+                  const int* ldc) {
+  sgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+
 void potrf_call(const int* n, double* a, const int* lda, int* info) {
   dpotrf_("L", n, a, lda, info);
 }
@@ -254,26 +274,6 @@ void syrk_lower_add(const Matrix& A, double alpha, Matrix& C, int threads) {
 }
 
 namespace {
-// The BLAS-3 pair of each precision, so that one panel loop serves both.
-void syrk_call(const int* n, const int* k, const double* alpha, const double* a, const int* lda,
-               const double* beta, double* c, const int* ldc) {
-  dsyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
-}
-void syrk_call(const int* n, const int* k, const float* alpha, const float* a, const int* lda,
-               const float* beta, float* c, const int* ldc) {
-  ssyrk_("L", "T", n, k, alpha, a, lda, beta, c, ldc);
-}
-void gemm_tn_call(const int* m, const int* n, const int* k, const double* alpha, const double* a,
-                  const int* lda, const double* b, const int* ldb, const double* beta, double* c,
-                  const int* ldc) {
-  dgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-}
-void gemm_tn_call(const int* m, const int* n, const int* k, const float* alpha, const float* a,
-                  const int* lda, const float* b, const int* ldb, const float* beta, float* c,
-                  const int* ldc) {
-  sgemm_("T", "N", m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-}
-
 template <class Scalar>
 void panel_syrk_lower_add(const Scalar* A_data, Index rows, Index cols, Index lda_in, Scalar alpha,
                           Scalar* C_data, Index ldc_in, int threads) {
