@@ -63,8 +63,8 @@ struct LowRankQpSolver::Impl {
   Vector kappa;  ///< κ of the working rows in its head(|W|) (capacity grows)
   RowMatrix Cw;  ///< the working rows, |W| × n (capacity grows)
   // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`: in float32 (`gram_single`,
-  // twice the double rate) unless a float32 Newton matrix was not positive definite since the
-  // last setup(), then in double (`gram`, allocated then). Only the Newton matrix K is built
+  // twice the double rate), or in double (`gram`) with low_rank_newton_precision "double" or
+  // once a float32 Newton matrix was not positive definite since the last setup(). Only the Newton matrix K is built
   // from it, not φ or its gradient: K is the SPD metric of each ascent step, so its precision
   // changes the path, never the stopping test on the exact ∇φ (docs/algorithm.md).
   Eigen::MatrixXf gram_single, K_single;  ///< K_single: the ν block of K in float32
@@ -685,8 +685,7 @@ void LowRankQpSolver::solve(const Vector& lb, const Vector& ub,
   out.block_phase_exit = QpFailure::None;
   out.iterations = 0;
   out.active_rows = out.active_bounds = out.row_checks = 0;
-  out.used_box_pass = out.used_inverse = false;
-  out.used_double_newton = !s.single_gram;
+  out.used_box_pass = out.used_inverse = out.used_double_newton = false;
   out.max_row_violation = out.max_box_violation = 0;
   out.objective = 0;
   out.z.setZero(s.n);

@@ -12,7 +12,8 @@
 // generalized Hessian −(diag(I, 0) + E_F D_F⁻¹ E_Fᵀ), E = [A; C_W], F the unclipped coordinates.
 // A semismooth Newton method with an Armijo line search along the projected arc (κ is
 // sign-constrained: σ_r κ_r ≥ 0) maximizes it. Its Newton systems are factored in the rows'
-// space ((m + |W|)², A_F D_F⁻¹ A_Fᵀ updated with the columns that joined or left F) or, when
+// space ((m + |W|)², A_F D_F⁻¹ A_Fᵀ updated with the columns that joined or left F; by default
+// that block and its factor in float32, QpSettings::low_rank_newton_precision) or, when
 // |F| ≤ m/2, in the free coordinates' space (M = I + UᵀU, Woodbury). In ν, φ is strongly
 // concave (modulus 1), so the iteration converges globally, and once F is right one full step
 // is exact. An outer loop adds the most violated rows (peaks of their runs) to W until z is a
