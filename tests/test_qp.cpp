@@ -437,17 +437,24 @@ TEST(Qp, LowRankFormReportsBadDataAndIterationLimits) {
 // other bound. On this problem (found by the test below) the block phase once reported such a
 // point as solved, 0.058 beyond a row's lower bound; the row must hold its other side (here
 // the block phase then meets dependent rows and the exact phase finishes).
+// On the second problem (one of 12 in 600 random ones where a row flips) the block phase
+// finishes the solve itself, which needs the box pass's cached columns L⁻¹Eᵀ of that row
+// negated with it (stale ones made it stop at dependent rows).
 TEST(Qp, BlockPhaseHoldsTheOtherSideOfAWorkingRow) {
-  const RandomQp p = make_problem(201, 120, 30, 60, 0.3, false, 1.0);
-  RandomQp q = p;
-  q.lb.setConstant(-0.1);
-  q.ub.setConstant(0.1);
-  for (auto& b : q.blocks) b.rows = b.rows == &p.C1 ? &q.C1 : &q.C2;
-  const QpResult r = solve_qp(q.H, q.g, q.lb, q.ub, q.blocks, QpSettings{});
-  EXPECT_TRUE(r.used_box_pass);
-  expect_kkt(q, r, 1e-7);
-  EXPECT_LE(r.max_row_violation, QpSettings{}.row_violation_tol);
-  EXPECT_NEAR(r.objective, reference_objective(q), 1e-7 * (1 + std::abs(r.objective)));
+  for (const std::uint64_t seed : {201, 1061}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    const RandomQp p = make_problem(seed, 120, 30, 60, 0.3, false, 1.0);
+    RandomQp q = p;
+    q.lb.setConstant(-0.1);
+    q.ub.setConstant(0.1);
+    for (auto& b : q.blocks) b.rows = b.rows == &p.C1 ? &q.C1 : &q.C2;
+    const QpResult r = solve_qp(q.H, q.g, q.lb, q.ub, q.blocks, QpSettings{});
+    EXPECT_TRUE(r.used_box_pass);
+    if (seed == 1061) EXPECT_EQ(r.block_phase_exit, QpFailure::None);
+    expect_kkt(q, r, 1e-7);
+    EXPECT_LE(r.max_row_violation, QpSettings{}.row_violation_tol);
+    EXPECT_NEAR(r.objective, reference_objective(q), 1e-7 * (1 + std::abs(r.objective)));
+  }
 }
 
 // The low-rank form's Newton matrix in float32 (the default) or double: only the path differs.

@@ -140,6 +140,7 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       c.sign = -c.sign;
       ws.E_rows.row(j) = -ws.E_rows.row(j);
       ws.e_rows[j] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];
+      ws.box_pass.negate_row_column(j);
       flipped = true;
     }
     if (flipped) continue;

@@ -26,6 +26,11 @@ struct BoxPassWorkspace {
   /// appends rows, so the columns persist across its rounds; a call computes the missing ones.
   Index ve_cols = 0, hiet_cols = 0;
   void forget_row_columns() { ve_cols = hiet_cols = 0; }
+  /// Row j of E was negated (it holds its other bound now): so are its columns, exactly.
+  void negate_row_column(Index j) {
+    if (j < ve_cols) Ve.col(j) = -Ve.col(j);
+    if (j < hiet_cols) HiEt.col(j) = -HiEt.col(j);
+  }
   Vector rhs, lambda, shift, r2, schur_rhs;
   /// The rows' multipliers y ≥ 0 of each iteration (the rows as inequalities): their Schur
   /// complement, its right-hand side and the small QP (NonnegativeQp).
