@@ -15,6 +15,7 @@
 namespace hygipo {
 
 using qp_detail::Constraint;
+using qp_detail::passes_other_bound;
 using qp_detail::NonnegativeQp;
 using qp_detail::RowCandidates;
 using qp_detail::kRowsPerRound;
@@ -622,8 +623,7 @@ struct LowRankQpSolver::Impl {
         const Constraint c = working[static_cast<size_t>(r)].c;
         const RowBlock& blk = blocks[static_cast<size_t>(c.block)];
         const double value = Cw.row(r).dot(z);
-        const bool other_violated = c.sign > 0 ? value < blk.lo[c.index] - settings.row_violation_tol
-                                               : value > blk.hi[c.index] + settings.row_violation_tol;
+        const bool other_violated = passes_other_bound(blk, c, value, settings.row_violation_tol);
         bool other_held = false;
         for (const auto& o : working) other_held |= o.c.block == c.block && o.c.index == c.index && o.c.sign != c.sign;
         if (other_violated && !other_held) add_working(blocks, {c.block, c.index, -c.sign}), ++added;

@@ -134,9 +134,8 @@ QpFailure block_phase(const BlockPhaseInput& in, const WarmStart* warm, const Ve
       Constraint& c = W[static_cast<size_t>(j)];
       const RowBlock& blk = blocks[c.block];
       const double value = blk.rows->row(c.index).dot(z);
-      const bool violated = c.sign > 0 ? value < blk.lo[c.index] - settings.row_violation_tol
-                                       : value > blk.hi[c.index] + settings.row_violation_tol;
-      if (!violated || ws.y_rows[j] != 0) continue;
+      if (!passes_other_bound(blk, c, value, settings.row_violation_tol) || ws.y_rows[j] != 0)
+        continue;
       c.sign = -c.sign;
       ws.E_rows.row(j) = -ws.E_rows.row(j);
       ws.e_rows[j] = c.sign > 0 ? blk.hi[c.index] : -blk.lo[c.index];

@@ -40,6 +40,13 @@ struct Constraint {
   int sign;
 };
 
+/// Whether `value` = C_r z of the row that c holds on its side c.sign lies beyond the row's
+/// other bound by more than tol. Working rows hold one side and the row checks skip them, so
+/// both forms test their working rows' other side with this.
+inline bool passes_other_bound(const RowBlock& blk, const Constraint& c, double value, double tol) {
+  return c.sign > 0 ? value < blk.lo[c.index] - tol : value > blk.hi[c.index] + tol;
+}
+
 /// Rows checked at every iteration: the peaks of the runs of violated rows seen at full checks.
 /// A full check evaluates all rows (one matrix product per block); between full checks only
 /// the candidates are evaluated. Storage is kept across begin() calls.
