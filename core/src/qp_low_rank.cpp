@@ -65,9 +65,10 @@ struct LowRankQpSolver::Impl {
   RowMatrix Cw;  ///< the working rows, |W| × n (capacity grows)
   // A_F D_F⁻¹ A_Fᵀ (lower triangle) for the free mask `gram_free`: in float32 (`gram_single`,
   // twice the double rate), or in double (`gram`) with low_rank_newton_precision "double" or
-  // once a float32 Newton matrix was not positive definite since the last setup(). Only the Newton matrix K is built
-  // from it, not φ or its gradient: K is the SPD metric of each ascent step, so its precision
-  // changes the path, never the stopping test on the exact ∇φ (docs/algorithm.md).
+  // once a float32 Newton matrix was not positive definite since the last setup(). Only the
+  // Newton matrix K is built from it, not φ or its gradient: K is the SPD metric of each ascent
+  // step, so its precision changes the path, never the stopping test on the exact ∇φ
+  // (docs/algorithm.md).
   Eigen::MatrixXf gram_single, K_single;  ///< K_single: the ν block of K in float32
   Matrix gram;
   bool single_gram = true;
