@@ -600,11 +600,25 @@ TEST(GenericCore, LowRankFormGivesTheDenseUpdate) {
     ASSERT_GT(step, 0.0);
     EXPECT_LT((theta[1] - theta[0]).lpNorm<Eigen::Infinity>(), 1e-7 * step);
   }
-  // "auto" picks the low-rank form only with at most as many rows as parameters.
-  EXPECT_TRUE(use_low_rank_form("auto", 400, 400));
-  EXPECT_FALSE(use_low_rank_form("auto", 401, 400));
-  EXPECT_TRUE(use_low_rank_form("low_rank", 10000, 400));
-  EXPECT_FALSE(use_low_rank_form("dense", 1, 400));
+  // "auto" takes the form of smaller estimated work: in multiply-adds, dense = w_H·m·k²/2 +
+  // k³/6 and low-rank = w_N·(m²·k/2 + 20·m³/6), w = ½ for float32 pieces. Both float32: the
+  // crossover solves 1.5r + 1 = 1.5r² + 10r³ (r = m/k), r ≈ 0.52; double Hessian with float32
+  // Newton matrix: 3r + 1 = 1.5r² + 10r³, r ≈ 0.61.
+  LearnerSettings forms;
+  forms.hessian_precision = "single";
+  EXPECT_TRUE(use_low_rank_form(forms, 500, 1000));
+  EXPECT_FALSE(use_low_rank_form(forms, 540, 1000));
+  EXPECT_FALSE(use_low_rank_form(forms, 1000, 1000));
+  forms.hessian_precision = "double";
+  EXPECT_TRUE(use_low_rank_form(forms, 600, 1000));
+  EXPECT_FALSE(use_low_rank_form(forms, 620, 1000));
+  EXPECT_DOUBLE_EQ(dense_form_cost(forms, 600, 1000), 600.0 * 1e6 / 2 + 1e9 / 6);
+  EXPECT_DOUBLE_EQ(low_rank_form_cost(forms, 600, 1000),
+                   0.5 * (3.6e5 * 1000 / 2 + 20 * 2.16e8 / 6));
+  forms.qp_form = "low_rank";
+  EXPECT_TRUE(use_low_rank_form(forms, 10000, 400));
+  forms.qp_form = "dense";
+  EXPECT_FALSE(use_low_rank_form(forms, 1, 400));
 }
 
 // The trust region's rule, call by call: it is the only writer of δ.

@@ -106,7 +106,7 @@ const SettingTable<LearnerSettings>& learner_fields() {
        +[](S& s) -> bool& { return s.start_correction; }},
       {"output_regularization", "", "μ of the function-space damping (0: off)",
        +[](S& s) -> double& { return s.output_regularization; }, kNonNegative},
-      {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (low_rank when rows ≤ parameters)",
+      {"qp_form", "", "how the QP's Hessian is held: dense, low_rank (its rows), or auto (the form with less estimated work; low_rank when rows ≲ parameters/2)",
        +[](S& s) -> std::string& { return s.qp_form; }, Range{}, {"auto", "dense", "low_rank"}},
       {"hessian_precision", "", "precision of the dense form's Hessian products (the cost part and the function-space metric G): double, or single (float32, about 2× faster, H within ~1e-6 relative)",
        +[](S& s) -> std::string& { return s.hessian_precision; }, Range{}, {"double", "single"}},

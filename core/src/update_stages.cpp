@@ -12,16 +12,33 @@
 
 namespace hygipo {
 
-bool use_low_rank_form(const std::string& qp_form, Index cost_rows, Index k) {
-  if (qp_form == "low_rank") return true;
-  if (qp_form == "dense") return false;
-  // Dense: an m·k²/2 SYRK and a k³/3 factorization per update. Low-rank: per dual Newton
-  // iteration a factorization of min(m, |F|)³/3 plus Gram updates and products with A. With
-  // m ≤ k, H is of rank ≤ m before damping, and each low-rank iteration costs at most about
-  // what the dense form pays once. Measured (docs/benchmarks.md, "Session 9"): a whole trial at
-  // m = 0.65·k 1.26× faster (median update 6.6×), a first update at 0.83·k 7.4× faster; at
-  // 2.6·k (the paper's shape) a whole trial 14× slower.
-  return cost_rows <= k;
+bool use_low_rank_form(const LearnerSettings& settings, Index rows, Index k) {
+  if (settings.qp_form == "low_rank") return true;
+  if (settings.qp_form == "dense") return false;
+  return low_rank_form_cost(settings, rows, k) <= dense_form_cost(settings, rows, k);
+}
+
+// Multiply-adds, float32 ones counted half (they run at about twice the rate). Dense: the SYRK
+// of H (m·k²/2) and H's factorization (k³/6, double), once per update. Low-rank: the Gram
+// matrix A D⁻¹ Aᵀ (m²·k/2) once, and a factorization of the m-row Newton matrix (m³/6) per
+// dual Newton iteration, of which an update takes about kAutoNewtonIterations (measured:
+// docs/benchmarks.md, "Session 25"). Both forms' further work (the dense box pass's subset
+// factorizations, the low-rank Gram updates) is left out: it depends on the active set.
+namespace {
+constexpr double kAutoNewtonIterations = 20.0;
+double precision_weight(bool single) { return single ? 0.5 : 1.0; }
+}  // namespace
+
+double dense_form_cost(const LearnerSettings& settings, Index rows, Index k) {
+  const double m = static_cast<double>(rows), n = static_cast<double>(k);
+  return precision_weight(settings.hessian_precision == "single") * m * n * n / 2 +
+         n * n * n / 6;
+}
+
+double low_rank_form_cost(const LearnerSettings& settings, Index rows, Index k) {
+  const double m = static_cast<double>(rows), n = static_cast<double>(k);
+  return precision_weight(settings.qp.low_rank_newton_precision == "single") *
+         (m * m * n / 2 + kAutoNewtonIterations * m * m * m / 6);
 }
 
 }  // namespace hygipo
@@ -70,7 +87,7 @@ Index quadratic_rows(const UpdateProblem& p, Index batch_size, Index cost_states
 
 bool dense_form_expected(const UpdateProblem& p, int batch_size) {
   const auto cost_states = static_cast<Index>(SensitivityRows::for_task(p.task).cost_states.size());
-  return !use_low_rank_form(p.settings.qp_form, quadratic_rows(p, batch_size, cost_states, 0),
+  return !use_low_rank_form(p.settings, quadratic_rows(p, batch_size, cost_states, 0),
                             p.policy->num_params());
 }
 
@@ -254,7 +271,7 @@ void build_quadratic(const UpdateProblem& p, const Linearizer& linearizer,
   const Index k = p.policy->num_params();
   const Index cost_rows = static_cast<Index>(B) * N * nc;
   const Index all_rows = quadratic_rows(p, B, nc, anchor_pairs(p, ws.anchors));
-  q.low_rank = use_low_rank_form(p.settings.qp_form, all_rows, k);
+  q.low_rank = use_low_rank_form(p.settings, all_rows, k);
   // Dense form: the batch's rows stacked (capacity of a whole batch, kept between updates);
   // low-rank form: written straight into q.rows through per-thread column chunks.
   // Single precision: the float32 rows only (written straight from M_θ, below).

@@ -44,8 +44,8 @@ struct LearnerSettings {
   double output_regularization = 0.0;
   /// How the QP's Hessian is held: "dense" (H formed and factored, k × k), "low_rank"
   /// (H = D + AᵀA kept as its rows, solved in the rows' space; hygipo/qp_low_rank.hpp) or
-  /// "auto" (low-rank when the cost and damping rows number at most the parameters;
-  /// docs/algorithm.md, "Low-rank form").
+  /// "auto" (the form whose estimated work is smaller, use_low_rank_form; docs/algorithm.md,
+  /// "Low-rank form").
   std::string qp_form = "auto";
   /// Precision of the dense form's Hessian products, the cost part H = (2/B) Σ JᵀJ and the
   /// function-space metric G: "double", or "single" (the products in float32 at about twice
@@ -89,8 +89,14 @@ struct OutputAnchors {
 };
 
 /// Whether an update whose quadratic has `rows` rows (cost and damping rows) on k parameters
-/// uses the low-rank form (LearnerSettings::qp_form; "auto": rows ≤ k).
-bool use_low_rank_form(const std::string& qp_form, Index rows, Index k);
+/// uses the low-rank form (LearnerSettings::qp_form; "auto": the form of the two estimates
+/// below that is cheaper, docs/algorithm.md "When it is used").
+bool use_low_rank_form(const LearnerSettings& settings, Index rows, Index k);
+/// "auto"'s estimates of an update's QP work in each form, in multiply-adds (float32 ones
+/// counted half): the dense form's SYRK and factorization of H, the low-rank form's Gram
+/// matrix and its Newton factorizations at a typical iteration count.
+double dense_form_cost(const LearnerSettings& settings, Index rows, Index k);
+double low_rank_form_cost(const LearnerSettings& settings, Index rows, Index k);
 
 /// Everything an update reads and never changes.
 struct UpdateProblem {
