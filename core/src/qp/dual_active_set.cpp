@@ -13,10 +13,12 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 void DualActiveSetWorkspace::begin(Index n, const std::vector<RowBlock>& blocks,
                                    Index initial_rows) {
-  for (Vector* v : {&w, &w_perp, &dz_free, &dz_full, &rate, &z_fixed, &hz, &reduced_rhs, &grad})
+  for (Vector* v : {&w, &w_perp, &dz_free, &dz_full, &rate, &z_fixed, &hz, &reduced_rhs, &grad,
+                    &hdz_all, &added_normal})
     if (v->size() != n) v->resize(n);
   const Index capacity = std::max(kInitialRowCapacity, 2 * initial_rows);
   if (U.rows() != n || U.cols() < capacity) U.resize(n, capacity);
+  if (normals_t.cols() != n || normals_t.rows() < capacity) normals_t.resize(capacity, n);
   row_sign.resize(blocks.size());
   for (size_t b = 0; b < blocks.size(); ++b)
     row_sign[b].assign(static_cast<size_t>(blocks[b].lo.size()), 0);
@@ -101,6 +103,7 @@ DualActiveSet::DualActiveSet(const Matrix& H, const Vector& g, const Vector& lb,
     auto w = w_.head(nf_());
     chol_.lower().solveInPlace(w);
     U_.col(static_cast<Index>(j)).head(nf_()) = w;
+    set_normal_row(static_cast<Index>(j), rows[j]);
     rows_.push_back(rows[j]);
     row_sign_[rows[j].block][rows[j].index] = static_cast<char>(rows[j].sign);
   }
@@ -226,10 +229,20 @@ void DualActiveSet::fix_variable(Index i, int sign) {
   z_[i] = sign > 0 ? ub_[i] : lb_[i];
 }
 
+void DualActiveSet::set_normal_row(Index j, const Constraint& c) {
+  Matrix& nt = ws_.normals_t;
+  if (j >= nt.rows()) nt.conservativeResize(std::max<Index>(2 * nt.rows(), j + 1), n_);
+  const auto row = blocks_[c.block].rows->row(c.index);
+  for (Index i = 0; i < n_; ++i) nt(j, i) = c.sign * row[i];
+}
+
 void DualActiveSet::remove_row(Index j) {
   const Index q = q_(), nf = nf_();
   row_sign_[rows_[j].block][rows_[j].index] = 0;
   for (Index c = j; c + 1 < q; ++c) U_.col(c).head(nf) = U_.col(c + 1).head(nf);
+  Matrix& nt = ws_.normals_t;
+  for (Index i = 0; i < n_; ++i)
+    for (Index c = j; c + 1 < q; ++c) nt(c, i) = nt(c + 1, i);
   for (Index c = j; c + 1 < q; ++c) u_[c] = u_[c + 1];
   rows_.erase(rows_.begin() + j);
 }
@@ -258,6 +271,16 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
   Vector& grad = grad_;
   Vector& rate = ws_.rate;
   Vector& dz_full = ws_.dz_full;
+  Vector& hdz_all = ws_.hdz_all;
+  // n_p over all variables: a bound's normal is e_i (i free while p is added, so 0 on A).
+  Vector& p_normal = ws_.added_normal;
+  if (p.block >= 0) {
+    const auto row = blocks_[p.block].rows->row(p.index);
+    for (Index i = 0; i < n_; ++i) p_normal[i] = p.sign * row[i];
+  }
+  const auto p_entry = [&](Index i) {
+    return p.block < 0 ? (i == p.index ? static_cast<double>(p.sign) : 0.0) : p_normal[i];
+  };
   while (true) {
     if (--iterations < 0) return QpFailure::IterationLimit;
     const Index nf = nf_(), q = q_();
@@ -307,23 +330,28 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
         if (t < t_dual) t_dual = t, drop = j, drop_kind = 1;
       }
     if (!fixed_idx.empty()) {
-      // (H dz)_i = Σ_F H(F_a, i) dz_a (H symmetric: column i is contiguous); the gathered sum
-      // costs |F| per fixed variable, the full dot product n.
-      const bool gather = 2 * nf < n_;
-      if (!gather) {
+      // (H dz)_i = Σ_F H(i, F_a) dz_a, summed in the order of F. With |F| < n/2 (so most
+      // variables fixed): the |F| columns H(·, F_a), read contiguously, accumulated into every
+      // i at once (H symmetric, so each term is the one the gathered sum over column i would
+      // add, in the same order). Otherwise a dot product of column i with dz per fixed i.
+      const bool by_free_columns = 2 * nf < n_;
+      if (by_free_columns) {
+        hdz_all.setZero();
+        double* out = hdz_all.data();
+        for (Index a = 0; a < nf; ++a) {
+          const double* col = H_.col(F[a]).data();
+          const double d = dz_free[a];
+          for (Index i = 0; i < n_; ++i) out[i] += col[i] * d;
+        }
+      } else {
         dz_full.setZero();
         for (Index a = 0; a < nf; ++a) dz_full[F[a]] = dz_free[a];
       }
       for (Index i : fixed_idx) {
-        double hdz = 0;
-        if (gather) {
-          const double* col = H_.col(i).data();
-          for (Index a = 0; a < nf; ++a) hdz += col[F[a]] * dz_free[a];
-        } else {
-          hdz = H_.col(i).dot(dz_full);
-        }
-        double r = hdz + normal_entry(p, i);
-        for (Index j = 0; j < q; ++j) r += du[j] * normal_entry(rows_[j], i);
+        const double hdz = by_free_columns ? hdz_all[i] : H_.col(i).dot(dz_full);
+        double r = hdz + p_entry(i);
+        const double* normals_i = ws_.normals_t.col(i).data();  // W's normals at i
+        for (Index j = 0; j < q; ++j) r += du[j] * normals_i[j];
         rate[i] = r;
         const double u_i = std::max(-sigma_[i] * grad[i], 0.0), r_i = -sigma_[i] * r;
         if (r_i < 0) {
@@ -349,6 +377,7 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
       } else {
         if (q >= U_.cols()) U_.conservativeResize(n_, 2 * U_.cols());
         U_.col(q).head(nf) = w;
+        set_normal_row(q, p);
         reserve_rows(u_, q + 1);
         u_[q] = u_p;
         rows_.push_back(p);

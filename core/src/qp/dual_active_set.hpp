@@ -55,6 +55,11 @@ struct DualActiveSetWorkspace {
   // Per-step vectors (capacity n, or |W| for the row quantities).
   Vector w, w_perp, dz_free, dz_full, rate, z_fixed, hz, reduced_rhs;
   Vector du, correction, gram_rhs, gram_solution;
+  /// Top-left |W| × n: the signed normals of W's rows, row j for W's row j (column i holds
+  /// every normal's entry i contiguously; row capacity doubles with U's).
+  Matrix normals_t;
+  /// (H dz)_i for every i, and the normal of the constraint being added (rows only), full n.
+  Vector hdz_all, added_normal;
   std::vector<Index> fixed_idx, release;
   std::vector<std::unique_ptr<Gram>> grams;
   Vector gemm_packed_lhs, gemm_packed_rhs;  // packing buffers of the Gram product (aligned)
@@ -104,6 +109,9 @@ class DualActiveSet {
   void fix_variable(Index i, int sign);
 
   void remove_row(Index j);
+
+  /// Row j of the workspace's normals_t ← W's row c's signed normal (grows the capacity).
+  void set_normal_row(Index j, const Constraint& c);
 
   /// ∂ℒ = Hz + g + Σ_W u_w n_w at the current point (kept for the fixed variables between
   /// steps by adding t·rate).
