@@ -44,13 +44,12 @@ constexpr double kActiveBandFraction = 1e-3;
 /// the working rows E z ≤ e for the current bounds. Where all are positive it is S⁻¹b, the
 /// rows as equalities.
 bool row_multipliers(BoxPassWorkspace& w, const Eigen::Ref<const Matrix>& S,
-                     const Eigen::Ref<const Vector>& b, Eigen::Ref<Vector> y,
-                     double pivot_tol = 0) {
+                     const Eigen::Ref<const Vector>& b, Eigen::Ref<Vector> y) {
   const Index nw = S.rows();
   reserve(w.row_y, nw);
   auto start = w.row_y.head(nw);
   start = y.cwiseMax(0.0);
-  if (!w.row_qp.solve(S, b, start, pivot_tol)) return false;
+  if (!w.row_qp.solve(S, b, start)) return false;
   y = start;
   return true;
 }
@@ -386,19 +385,15 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         auto Sw = w.row_schur.topLeftCorner(nw, nw);
         Sw = S;
         // Factored only to test for dependent rows (the range space tests its Gram factor).
-        // Dependent working rows (more of them than free variables, or nearly parallel on F)
-        // are not yet a failure: the multipliers' QP needs only its rows with y > 0 to be
-        // independent, tested pivot by pivot.
         Eigen::LLT<Eigen::Ref<Matrix>> schur(S);
-        const double multiplier_pivot_tol = singular(schur) ? pivot_tol : 0.0;
+        if (singular(schur)) return QpFailure::DependentConstraints;
         auto r2 = w.r2.head(nw);
         r2 = e;
         r2.noalias() -= E * z_fixed;
         auto schur_rhs = w.schur_rhs.head(nw);
         schur_rhs.noalias() = Ef * zf;
         schur_rhs -= r2;
-        if (!row_multipliers(w, Sw, schur_rhs, y, multiplier_pivot_tol))
-          return QpFailure::DependentConstraints;
+        if (!row_multipliers(w, Sw, schur_rhs, y)) return QpFailure::DependentConstraints;
         zf.noalias() -= Z * y;
       }
       for (Index a = 0; a < nf; ++a) z[F[a]] = zf[a];
