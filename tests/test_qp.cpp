@@ -617,6 +617,54 @@ TEST(NonnegativeQp, ReturnsTheKktPointThatEnumeratingEveryFreeSetFinds) {
   EXPECT_GT(with_zeros, 10);  // the bounds matter in many of the cases
 }
 
+// The box pass's row multipliers when its working rows are dependent on the free variables
+// (more rows than free variables): Q = BᵀB of rank r < p. With a pivot tolerance, a solve that
+// returns true has a KKT point with independent free rows; one that returns false (a
+// dependent row had to join) leaves y feasible with no larger objective.
+TEST(NonnegativeQp, SingularQWithAPivotToleranceGivesAKktPointOrSaysSo) {
+  qp_detail::NonnegativeQp solver;
+  int solved = 0, refused = 0, dependent_rows_at_zero = 0;
+  for (std::uint64_t seed = 0; seed < 60; ++seed) {
+    Rng rng(seed, 12);
+    const Index p = 3 + static_cast<Index>(seed % 6), rank = 1 + static_cast<Index>(seed % (p - 1));
+    Matrix B(rank, p);
+    for (Index i = 0; i < B.size(); ++i) B.data()[i] = rng.uniform(-1, 1);
+    const Matrix Q = B.transpose() * B;
+    // c in the range of Q half the time (the rows consistent), else a general c.
+    Vector c(p), y = Vector::Zero(p);
+    if (seed % 2 == 0) {
+      Vector v(rank);
+      for (Index i = 0; i < rank; ++i) v[i] = rng.uniform(-1, 1);
+      c = B.transpose() * v;
+    } else {
+      for (Index i = 0; i < p; ++i) c[i] = rng.uniform(-1, 1);
+    }
+    const auto objective = [&](const Vector& w) { return 0.5 * w.dot(Q * w) - c.dot(w); };
+    const Matrix Q_lower = Q.triangularView<Eigen::Lower>();
+    if (!solver.solve(Q_lower, c, y, 1e-7)) {
+      ++refused;
+      EXPECT_GE(y.minCoeff(), 0.0);
+      EXPECT_LE(objective(y), 1e-14) << "seed " << seed;  // the start y = 0 has objective 0
+      continue;
+    }
+    ++solved;
+    const Vector gradient = Q * y - c;
+    const double tol = 1e-8 * (1 + c.lpNorm<Eigen::Infinity>()) * (1 + Q.norm());
+    Index free_rows = 0;
+    for (Index r = 0; r < p; ++r) {
+      EXPECT_GE(y[r], 0.0);
+      if (y[r] > 0) EXPECT_NEAR(gradient[r], 0.0, tol) << "seed " << seed << " r " << r;
+      else EXPECT_GE(gradient[r], -tol) << "seed " << seed << " r " << r;
+      free_rows += y[r] > 0;
+    }
+    EXPECT_LE(free_rows, rank) << "seed " << seed;  // the rows with y > 0 are independent
+    dependent_rows_at_zero += free_rows < p;
+  }
+  EXPECT_EQ(solved + refused, 60);
+  EXPECT_GT(solved, 30);
+  EXPECT_GT(dependent_rows_at_zero, 20);
+}
+
 TEST(QpRows, FullChecksThatSkipRowsFindEveryPeakACompleteEvaluationFinds) {
   using qp_detail::Constraint;
   using qp_detail::RowCandidates;

@@ -44,12 +44,13 @@ constexpr double kActiveBandFraction = 1e-3;
 /// the working rows E z ≤ e for the current bounds. Where all are positive it is S⁻¹b, the
 /// rows as equalities.
 bool row_multipliers(BoxPassWorkspace& w, const Eigen::Ref<const Matrix>& S,
-                     const Eigen::Ref<const Vector>& b, Eigen::Ref<Vector> y) {
+                     const Eigen::Ref<const Vector>& b, Eigen::Ref<Vector> y,
+                     double pivot_tol = 0) {
   const Index nw = S.rows();
   reserve(w.row_y, nw);
   auto start = w.row_y.head(nw);
   start = y.cwiseMax(0.0);
-  if (!w.row_qp.solve(S, b, start)) return false;
+  if (!w.row_qp.solve(S, b, start, pivot_tol)) return false;
   y = start;
   return true;
 }
@@ -197,6 +198,7 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   int pdas_left = nw > 0 ? settings.pdas_max_iter
                          : std::min(settings.box_newton_after, settings.pdas_max_iter);
   int pdas_used = 0;
+  bool hz_fixed_current = false;  // ws.hz_fixed = H_·A z_A for z_A = ws.hz_fixed_at
   for (int it = 0;; ++it) {
     bool globalize = false;
     if (pdas_left == 0) {
@@ -353,15 +355,29 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
       mu.setZero();
       for (Index a = 0; a < na; ++a) mu[fixed_idx[a]] = lambda[a];
+      hz_fixed_current = false;  // z_fixed changes without hz_fixed following
       continue;
     }
     if (!ctx.chol.move_to(is_free, free_sorted)) return QpFailure::ReducedNotPositiveDefinite;
     const std::vector<Index>& F = ctx.chol.free();
     if (nf > 0) {
       // H_·A z_A over the fixed columns only (z_fixed is 0 on F).
+      // H_·A z_A over the fixed columns (z_fixed is 0 on F), kept up to date within the call
+      // with the columns whose z_fixed changed (a bound that joined, left or switched side):
+      // one column per change instead of all |A| (for large n, H is read from memory).
       Vector& hz_fixed = ctx.ws.hz_fixed;
-      hz_fixed.setZero(n);
-      for (Index b : fixed_idx) hz_fixed += z_fixed[b] * H.col(b);
+      Vector& hz_fixed_at = ctx.ws.hz_fixed_at;
+      if (!hz_fixed_current) {
+        hz_fixed.setZero(n);
+        for (Index b : fixed_idx) hz_fixed += z_fixed[b] * H.col(b);
+      } else {
+        for (Index i = 0; i < n; ++i) {
+          const double change = z_fixed[i] - hz_fixed_at[i];
+          if (change != 0) hz_fixed += change * H.col(i);
+        }
+      }
+      hz_fixed_at = z_fixed;
+      hz_fixed_current = true;
       if (ctx.ws.z_free.size() != n) ctx.ws.z_free.resize(n);
       auto zf = ctx.ws.z_free.head(nf);
       for (Index a = 0; a < nf; ++a) zf[a] = -g[F[a]] - hz_fixed[F[a]];
@@ -385,22 +401,38 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
         auto Sw = w.row_schur.topLeftCorner(nw, nw);
         Sw = S;
         // Factored only to test for dependent rows (the range space tests its Gram factor).
+        // Dependent working rows (more of them than free variables, or nearly parallel on F)
+        // are not yet a failure: the multipliers' QP needs only its rows with y > 0 to be
+        // independent, tested pivot by pivot.
         Eigen::LLT<Eigen::Ref<Matrix>> schur(S);
-        if (singular(schur)) return QpFailure::DependentConstraints;
+        const double multiplier_pivot_tol = singular(schur) ? pivot_tol : 0.0;
         auto r2 = w.r2.head(nw);
         r2 = e;
         r2.noalias() -= E * z_fixed;
         auto schur_rhs = w.schur_rhs.head(nw);
         schur_rhs.noalias() = Ef * zf;
         schur_rhs -= r2;
-        if (!row_multipliers(w, Sw, schur_rhs, y)) return QpFailure::DependentConstraints;
+        if (!row_multipliers(w, Sw, schur_rhs, y, multiplier_pivot_tol))
+          return QpFailure::DependentConstraints;
         zf.noalias() -= Z * y;
       }
       for (Index a = 0; a < nf; ++a) z[F[a]] = zf[a];
     }
     if (!z.allFinite() || !y.allFinite()) return QpFailure::NonFiniteIterate;
     mu.setZero();
-    for (Index i : fixed_idx) mu[i] = bound_multiplier(i);
+    if (nf > 0) {
+      // (Hz)_i = (H_·A z_A)_i + (H_·F z_F)_i: the second from the |F| free columns.
+      Vector& hz_free = ctx.ws.hz_free;
+      hz_free.setZero(n);
+      for (Index a : free_sorted) hz_free += z[a] * H.col(a);
+      for (Index i : fixed_idx) {
+        double v = ctx.ws.hz_fixed[i] + hz_free[i] + g[i];
+        if (nw > 0) v += E.col(i).dot(y);
+        mu[i] = -v;
+      }
+    } else {
+      for (Index i : fixed_idx) mu[i] = bound_multiplier(i);
+    }
   }
   return QpFailure::BoxPassNoConvergence;
 }

@@ -17,6 +17,9 @@ constexpr double kDiagonalMeanFloor = 1e-300;
 /// Storage of the PDAS iterations, kept between calls (capacity n).
 struct BoxPassWorkspace {
   Vector mu, z_fixed, hz_fixed, z_free;
+  /// The z_fixed that hz_fixed = H_·A z_A was last brought up to date with (within one call),
+  /// and H_·F z_F of the current iterate.
+  Vector hz_fixed_at, hz_free;
   // Buffers whose used part changes size every iteration; they only grow (Eigen would
   // reallocate a matrix on every size change).
   Matrix Ve;          ///< L⁻¹Eᵀ (n × nw)

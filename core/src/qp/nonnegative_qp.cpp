@@ -21,7 +21,7 @@ void NonnegativeQp::reserve(Index capacity) {
 }
 
 bool NonnegativeQp::solve(const Eigen::Ref<const Matrix>& Q, const Eigen::Ref<const Vector>& c,
-                          Eigen::Ref<Vector> y) {
+                          Eigen::Ref<Vector> y, double pivot_tol) {
   const Index p = Q.rows();
   reserve(p);
   const auto q = [&](Index i, Index j) { return i >= j ? Q(i, j) : Q(j, i); };
@@ -39,7 +39,7 @@ bool NonnegativeQp::solve(const Eigen::Ref<const Matrix>& Q, const Eigen::Ref<co
     for (Index j = 0; j < f; ++j) {
       double pivot = q(free_[j], free_[j]);
       for (Index k = 0; k < j; ++k) pivot -= factor_(j, k) * factor_(j, k);
-      if (!(pivot > 0)) return false;
+      if (!(pivot > 0) || pivot <= pivot_tol * q(free_[j], free_[j])) return false;
       factor_(j, j) = std::sqrt(pivot);
       for (Index i = j + 1; i < f; ++i) {
         double v = q(free_[i], free_[j]);

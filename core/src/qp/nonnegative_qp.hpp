@@ -23,8 +23,11 @@ class NonnegativeQp {
   /// minimiser. Returns false when Q restricted to the free variables is not numerically
   /// positive definite (y is then feasible, with an objective no larger than at the start).
   /// After `max_steps` steps y is returned as it is (feasible, objective decreased).
+  /// `pivot_tol` > 0: a pivot of Q_FF's factorization ≤ pivot_tol·Q_jj also counts as not
+  /// positive definite (for a Q that may be singular, where a free variable dependent on the
+  /// others would otherwise get a pivot of roundoff size).
   bool solve(const Eigen::Ref<const Matrix>& Q, const Eigen::Ref<const Vector>& c,
-             Eigen::Ref<Vector> y);
+             Eigen::Ref<Vector> y, double pivot_tol = 0);
 
   /// Steps (subspace solves) taken by the last solve().
   int steps() const { return steps_; }
