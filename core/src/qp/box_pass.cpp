@@ -361,7 +361,6 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
     if (!ctx.chol.move_to(is_free, free_sorted)) return QpFailure::ReducedNotPositiveDefinite;
     const std::vector<Index>& F = ctx.chol.free();
     if (nf > 0) {
-      // H_·A z_A over the fixed columns only (z_fixed is 0 on F).
       // H_·A z_A over the fixed columns (z_fixed is 0 on F), kept up to date within the call
       // with the columns whose z_fixed changed (a bound that joined, left or switched side):
       // one column per change instead of all |A| (for large n, H is read from memory).
