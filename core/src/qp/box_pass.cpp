@@ -149,12 +149,16 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
   const Index n = H.rows(), nw = E.rows();
   const double c = settings.pdas_dual_scale / std::max(H.diagonal().mean(), kDiagonalMeanFloor);
   // y holds one multiplier per row of E (the caller keeps the sizes equal).
-  // μ_i = −(Hz + g + Eᵀy)_i, the multiplier of a fixed variable's bound (H symmetric: row i is
-  // column i, so this costs n + |W| multiply-adds instead of a product with all of H).
-  const auto bound_multiplier = [&](Index i) {
-    double v = H.col(i).dot(z) + g[i];
+  // μ_i = −(Hz + g + Eᵀy)_i, the multiplier of a fixed variable's bound, given (Hz)_i.
+  const auto bound_multiplier_given = [&](Index i, double hz_i) {
+    double v = hz_i + g[i];
     if (nw > 0) v += E.col(i).dot(y);
     return -v;
+  };
+  // The same with (Hz)_i = H_i·z (H symmetric: row i is column i, so this costs n + |W|
+  // multiply-adds instead of a product with all of H).
+  const auto bound_multiplier = [&](Index i) {
+    return bound_multiplier_given(i, H.col(i).dot(z));
   };
   Vector& mu = ctx.ws.mu;
   mu.setZero(n);
@@ -424,11 +428,8 @@ QpFailure pdas(const Matrix& H, const Vector& g, const Vector& lb, const Vector&
       Vector& hz_free = ctx.ws.hz_free;
       hz_free.setZero(n);
       for (Index a : free_sorted) hz_free += z[a] * H.col(a);
-      for (Index i : fixed_idx) {
-        double v = ctx.ws.hz_fixed[i] + hz_free[i] + g[i];
-        if (nw > 0) v += E.col(i).dot(y);
-        mu[i] = -v;
-      }
+      for (Index i : fixed_idx)
+        mu[i] = bound_multiplier_given(i, ctx.ws.hz_fixed[i] + hz_free[i]);
     } else {
       for (Index i : fixed_idx) mu[i] = bound_multiplier(i);
     }

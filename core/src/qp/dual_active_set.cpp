@@ -278,9 +278,7 @@ QpFailure DualActiveSet::add(const Constraint& p, int& iterations) {
     const auto row = blocks_[p.block].rows->row(p.index);
     for (Index i = 0; i < n_; ++i) p_normal[i] = p.sign * row[i];
   }
-  const auto p_entry = [&](Index i) {
-    return p.block < 0 ? (i == p.index ? static_cast<double>(p.sign) : 0.0) : p_normal[i];
-  };
+  const auto p_entry = [&](Index i) { return p.block < 0 ? normal_entry(p, i) : p_normal[i]; };
   while (true) {
     if (--iterations < 0) return QpFailure::IterationLimit;
     const Index nf = nf_(), q = q_();
