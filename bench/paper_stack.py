@@ -3,6 +3,7 @@ run as hygipo's update on the same batch:
 
     PYTHONPATH=python .venv/bin/python bench/paper_stack.py [--config configs/paper_sim.json]
         [--threads 2] [--qp-solver osqp|proxqp] [--osqp-eps 1e-3] [--osqp-time-limit 300]
+        [--proxqp-eps 1e-9]
 
 1. hygipo: `Simulator.update` flies a batch of B rollouts on f_R with θ₀ (trial 0's initial
    policy) and runs one learner update (the CLI's code) with `--threads` threads; it returns
@@ -13,9 +14,10 @@ run as hygipo's update on the same batch:
    for it — the tools the paper's authors used. NumPy's BLAS gets the same thread count.
    The reference's H, g, C and bounds are compared with hygipo's (they must be the same QP);
    its OSQP objective is compared with hygipo's. `--qp-solver proxqp` solves the reference's
-   QP with ProxQP dense instead (bench/peer_qp.py's settings, the fastest peer there): the
-   paper's stack with the strongest QP solver we measured in place of OSQP, which does not
-   finish these dense QPs.
+   QP with ProxQP dense instead (bench/peer_qp.py's settings, the fastest peer there; its
+   absolute tolerance --proxqp-eps, 1e-9 to match hygipo's objective, ProxQP's own default
+   1e-5): the paper's stack with the strongest QP solver we measured in place of OSQP, which
+   does not finish these dense QPs.
 
 Only the first attempt is compared (hygipo's phase times without its trust-region check and
 re-optimizations; the reference has none). Prints a table and writes --json if given.
@@ -56,7 +58,7 @@ def mlp_casadi(layers, n_state, ref_inputs):
     return jac, k
 
 
-def reference_qp_solve(H, g, C, lo, hi, lower, upper, solver_name, osqp_eps, time_limit):
+def reference_qp_solve(H, g, C, lo, hi, lower, upper, solver_name, eps, time_limit):
     """The reference's QP solve: (z or None, seconds, status, iterations)."""
     import numpy as np
     import scipy.sparse as sp
@@ -65,7 +67,7 @@ def reference_qp_solve(H, g, C, lo, hi, lower, upper, solver_name, osqp_eps, tim
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         from peer_qp import solve_proxqp
         z, seconds, status = solve_proxqp({"P": H, "q": g, "C": C, "l": lo, "u": hi,
-                                           "box_l": lower, "box_u": upper})
+                                           "box_l": lower, "box_u": upper}, eps)
         return z, seconds, status, -1
     import osqp
     t0 = time.perf_counter()
@@ -74,17 +76,15 @@ def reference_qp_solve(H, g, C, lo, hi, lower, upper, solver_name, osqp_eps, tim
     l = np.concatenate([lo, lower])
     u = np.concatenate([hi, upper])
     solver = osqp.OSQP()
-    solver.setup(P=sp.triu(sp.csc_matrix(H)).tocsc(), q=g, A=A, l=l, u=u, eps_abs=osqp_eps,
-                 eps_rel=osqp_eps, max_iter=1000000, time_limit=time_limit, verbose=False)
+    solver.setup(P=sp.triu(sp.csc_matrix(H)).tocsc(), q=g, A=A, l=l, u=u, eps_abs=eps,
+                 eps_rel=eps, max_iter=1000000, time_limit=time_limit, verbose=False)
     res = solver.solve()
     return res.x, time.perf_counter() - t0, res.info.status, int(res.info.iter)
 
 
-def reference_update(problem, states, outputs, refs, qp_hygipo, solver_name, osqp_eps,
-                     time_limit):
+def reference_update(problem, states, outputs, refs, qp_hygipo, solver_name, eps, time_limit):
     import casadi as cs
     import numpy as np
-    import scipy.sparse as sp
 
     from hygipo.quadcopter_casadi import quadcopter_function
 
@@ -161,7 +161,7 @@ def reference_update(problem, states, outputs, refs, qp_hygipo, solver_name, osq
                  "hi": rel(hi, qp_hygipo["hi"])}
 
     z, t_qp, qp_status, qp_iterations = reference_qp_solve(
-        H, g, C, lo, hi, qp_hygipo["lower"], qp_hygipo["upper"], solver_name, osqp_eps, time_limit)
+        H, g, C, lo, hi, qp_hygipo["lower"], qp_hygipo["upper"], solver_name, eps, time_limit)
     obj = float(0.5 * z @ (qp_hygipo["H"] @ z) + qp_hygipo["g"] @ z) if z is not None else float("nan")
     viol = float(max(np.max(np.maximum(qp_hygipo["lo"] - qp_hygipo["C"] @ z, 0)),
                      np.max(np.maximum(qp_hygipo["C"] @ z - qp_hygipo["hi"], 0)),
@@ -182,6 +182,7 @@ def main(argv=None):
                     help="the reference's QP solver (osqp: the paper's; proxqp: ProxQP dense)")
     ap.add_argument("--osqp-eps", type=float, default=1e-3, help="OSQP eps_abs = eps_rel")
     ap.add_argument("--osqp-time-limit", type=float, default=300.0, help="s")
+    ap.add_argument("--proxqp-eps", type=float, default=1e-9, help="ProxQP eps_abs (eps_rel 0)")
     ap.add_argument("--seed", type=int, default=0, help="trial seed of θ₀ and the waypoints")
     ap.add_argument("--json", help="write the results here")
     a = ap.parse_args(argv)
@@ -214,8 +215,9 @@ def main(argv=None):
                "policy_layers": [21] + list(cfg.get("policy", {}).get("hidden_layers", [32, 32])) + [3],
                "reference_inputs": [0, 1, 2],
                "step_regularization": float(cfg["learner"]["step_regularization"])}
-    ref = reference_update(problem, hy["states"], hy["outputs"], refs, qp, a.qp_solver,
-                           a.osqp_eps, a.osqp_time_limit)
+    eps = a.osqp_eps if a.qp_solver == "osqp" else a.proxqp_eps
+    ref = reference_update(problem, hy["states"], hy["outputs"], refs, qp, a.qp_solver, eps,
+                           a.osqp_time_limit)
     rel_obj = abs(ref["objective"] - qp["objective"]) / abs(qp["objective"])
     out = {"config": a.config, "threads": a.threads, "parameters": int(theta.size),
            "batch": B, "hygipo": {"first_attempt_seconds": hy_first, "phases": s,
@@ -230,8 +232,8 @@ def main(argv=None):
     print(f"| QP build | {s['qp_build']:.3f} | {ref['qp_build']:.3f} |")
     print(f"| QP solve (first radius) | {qp['setup_seconds'] + qp['solve_seconds']:.3f} | "
           f"{ref['qp_solve']:.3f} ({a.qp_solver} {ref['qp_status']}"
-          + (f", {ref['qp_iterations']} it., eps {a.osqp_eps:g}" if a.qp_solver == "osqp" else "")
-          + ") |")
+          + (f", {ref['qp_iterations']} it." if a.qp_solver == "osqp" else "")
+          + f", eps {eps:g}) |")
     print(f"| total | {hy_first:.3f} | {ref['total_without_setup']:.3f} |")
     print(f"ratio {out['ratio_first_attempt']:.1f}x; objective: hygipo {qp['objective']:.9g}, "
           f"reference {ref['objective']:.9g} (rel. diff {rel_obj:.2e}, max violation {ref['max_violation']:.2e}); "

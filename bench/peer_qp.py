@@ -65,12 +65,12 @@ def solve_osqp(qp):
     return r.x, time.perf_counter() - t, r.info.status
 
 
-def solve_proxqp(qp):
+def solve_proxqp(qp, eps_abs=1e-9):
     import proxsuite
     k, r = qp["q"].size, qp["C"].shape[0]
     t = time.perf_counter()
     solver = proxsuite.proxqp.dense.QP(k, 0, r, True)
-    solver.settings.eps_abs = 1e-9
+    solver.settings.eps_abs = eps_abs
     solver.settings.eps_rel = 0.0
     solver.settings.verbose = False
     solver.init(qp["P"], qp["q"], None, None, qp["C"], qp["l"], qp["u"], qp["box_l"], qp["box_u"])
