@@ -13,7 +13,7 @@ run as hygipo's update on the same batch:
    lifted recursion in NumPy, the QP of docs/algorithm.md §2 assembled in NumPy, and OSQP
    for it — the tools the paper's authors used. NumPy's BLAS gets the same thread count.
    The reference's H, g, C and bounds are compared with hygipo's (they must be the same QP);
-   its OSQP objective is compared with hygipo's. `--qp-solver proxqp` solves the reference's
+   its objective is compared with hygipo's. `--qp-solver proxqp` solves the reference's
    QP with ProxQP dense instead (bench/peer_qp.py's settings, the fastest peer there; its
    absolute tolerance --proxqp-eps, 1e-9 to match hygipo's objective, ProxQP's own default
    1e-5): the paper's stack with the strongest QP solver we measured in place of OSQP, which
@@ -236,7 +236,8 @@ def main(argv=None):
           + f", eps {eps:g}) |")
     print(f"| total | {hy_first:.3f} | {ref['total_without_setup']:.3f} |")
     print(f"ratio {out['ratio_first_attempt']:.1f}x; objective: hygipo {qp['objective']:.9g}, "
-          f"reference {ref['objective']:.9g} (rel. diff {rel_obj:.2e}, max violation {ref['max_violation']:.2e}); "
+          f"reference {ref['objective']:.9g} (rel. diff {rel_obj:.2e}, "
+          f"max violation {ref['max_violation']:.2e}); "
           f"CasADi symbolic set-up {ref['symbolic_setup']:.2f} s (not counted)")
     if a.json:
         with open(a.json, "w") as fh:
