@@ -7,7 +7,9 @@ run as hygipo's update on the same batch:
 
 1. hygipo: `Simulator.update` flies a batch of B rollouts on f_R with θ₀ (trial 0's initial
    policy) and runs one learner update (the CLI's code) with `--threads` threads; it returns
-   the batch, the phase times and the first attempt's QP.
+   the batch, the phase times and the first attempt's QP. Timed twice: by a new learner (a
+   run's first update, which also allocates and first touches its workspace) and by a warm one
+   (`warm=True`: as every later update of a run; the same QP, checked).
 2. Reference, on that batch: CasADi Jacobians of f_A (hygipo.quadcopter_casadi, the expression
    the C++ template follows) and of the MLP (a CasADi expression of the same network), the
    lifted recursion in NumPy, the QP of docs/algorithm.md §2 assembled in NumPy, and OSQP
@@ -203,12 +205,22 @@ def main(argv=None):
     rng = np.random.default_rng(a.seed)
     waypoints = box[0] + (box[1] - box[0]) * rng.random((B, 3))
 
+    def first_attempt(update):
+        p, q = update["seconds"], update["qp"]
+        return p["linearization"] + p["lifted"] + p["qp_build"] + q["setup_seconds"] + q["solve_seconds"]
+
     t0 = time.perf_counter()
     hy = sim.update(theta, waypoints, a.threads)
     hy_wall = time.perf_counter() - t0
     qp = hy["qp"]
     s = hy["seconds"]
-    hy_first = s["linearization"] + s["lifted"] + s["qp_build"] + qp["setup_seconds"] + qp["solve_seconds"]
+    hy_first = first_attempt(hy)
+    # The same update by a warm learner (as every update of a run after its first), on the same
+    # batch (f_R is deterministic here): the same QP, checked below.
+    warm = sim.update(theta, waypoints, a.threads, warm=True)
+    if warm["qp"]["objective"] != qp["objective"]:
+        raise SystemExit("the warm learner's QP differs from the new learner's")
+    sw, hy_first_warm = warm["seconds"], first_attempt(warm)
 
     refs = [np.concatenate([w, np.eye(3).reshape(-1), np.zeros(6)]) for w in waypoints]
     problem = {"params": prob["params"], "task": prob["task"], "theta": theta,
@@ -223,19 +235,28 @@ def main(argv=None):
            "batch": B, "hygipo": {"first_attempt_seconds": hy_first, "phases": s,
                                   "qp_setup": qp["setup_seconds"], "qp_solve": qp["solve_seconds"],
                                   "objective": qp["objective"], "wall_with_rollouts": hy_wall},
+           "hygipo_warm_learner": {"first_attempt_seconds": hy_first_warm, "phases": sw,
+                                   "qp_setup": warm["qp"]["setup_seconds"],
+                                   "qp_solve": warm["qp"]["solve_seconds"]},
            "reference": ref, "relative_objective_difference": rel_obj,
-           "ratio_first_attempt": ref["total_without_setup"] / hy_first}
+           "ratio_first_attempt": ref["total_without_setup"] / hy_first,
+           "ratio_first_attempt_warm_learner": ref["total_without_setup"] / hy_first_warm}
     print(f"same QP: max relative differences {ref['agreement']}")
-    print("| phase | hygipo [s] | paper stack [s] |\n|---|---|---|")
-    print(f"| Jacobians of f_A and h | {s['linearization']:.3f} | {ref['jacobians']:.3f} |")
-    print(f"| lifted recursion | {s['lifted']:.3f} | {ref['lifted']:.3f} |")
-    print(f"| QP build | {s['qp_build']:.3f} | {ref['qp_build']:.3f} |")
+    wq = warm["qp"]
+    print("| phase | hygipo, new learner [s] | hygipo, warm learner [s] | paper stack [s] |\n"
+          "|---|---|---|---|")
+    for name, key, ref_key in (("Jacobians of f_A and h", "linearization", "jacobians"),
+                               ("lifted recursion", "lifted", "lifted"),
+                               ("QP build", "qp_build", "qp_build")):
+        print(f"| {name} | {s[key]:.3f} | {sw[key]:.3f} | {ref[ref_key]:.3f} |")
     print(f"| QP solve (first radius) | {qp['setup_seconds'] + qp['solve_seconds']:.3f} | "
+          f"{wq['setup_seconds'] + wq['solve_seconds']:.3f} | "
           f"{ref['qp_solve']:.3f} ({a.qp_solver} {ref['qp_status']}"
           + (f", {ref['qp_iterations']} it." if a.qp_solver == "osqp" else "")
           + f", eps {eps:g}) |")
-    print(f"| total | {hy_first:.3f} | {ref['total_without_setup']:.3f} |")
-    print(f"ratio {out['ratio_first_attempt']:.1f}x; objective: hygipo {qp['objective']:.9g}, "
+    print(f"| total | {hy_first:.3f} | {hy_first_warm:.3f} | {ref['total_without_setup']:.3f} |")
+    print(f"ratio {out['ratio_first_attempt']:.1f}x (warm learner "
+          f"{out['ratio_first_attempt_warm_learner']:.1f}x); objective: hygipo {qp['objective']:.9g}, "
           f"reference {ref['objective']:.9g} (rel. diff {rel_obj:.2e}, "
           f"max violation {ref['max_violation']:.2e}); "
           f"CasADi symbolic set-up {ref['symbolic_setup']:.2f} s (not counted)")

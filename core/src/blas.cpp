@@ -26,11 +26,17 @@ void strsm_(const char* side, const char* uplo, const char* transa, const char* 
             const int* ldb);
 void dpotri_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void openblas_set_num_threads(int num_threads);
+char* openblas_get_corename();
 }
 
 namespace hygipo {
 
 void use_single_threaded_blas() { openblas_set_num_threads(1); }
+
+std::string blas_kernel_name() {
+  const char* name = openblas_get_corename();
+  return name ? name : "";
+}
 
 namespace {
 

@@ -149,7 +149,11 @@ class Simulator {
   /// (states (N+1)×18 and raw outputs N×3 per rollout) and the first attempt's QP as the
   /// learner solved it — min ½zᵀHz + gᵀz s.t. lower ≤ z ≤ upper, lo ≤ C z ≤ hi — with its
   /// solution and objective. For references that time or re-solve the same update.
-  py::dict update(const Vector& theta, const RowMatrix& waypoints, int threads) const {
+  /// One learner update on a batch flown from θ with the waypoints. `warm`: the learner first
+  /// runs the same update once (its workspace allocated and touched, as in every update of a
+  /// run after the first) and its trust radius is restored, so the reported update solves the
+  /// same QP as a new learner's.
+  py::dict update(const Vector& theta, const RowMatrix& waypoints, int threads, bool warm) const {
     check_theta(theta);
     if (waypoints.cols() != 3 || waypoints.rows() < 1)
       throw InputError("waypoints must be a B × 3 array with B ≥ 1");
@@ -164,6 +168,12 @@ class Simulator {
                                            quad::waypoint_reference(waypoints.row(i).transpose()),
                                            bench_.task.horizon));
     Learner learner(UpdateProblem{bench_.nominal, bench_.policy, bench_.task, cfg.learner, {}}, b);
+    if (warm) {
+      const double radius0 = learner.trust_region().radius();
+      Vector warmed = theta;
+      learner.update(batch, warmed);
+      learner.trust_region().restore(radius0);
+    }
     py::dict qp;
     learner.set_qp_observer([&](const QpSnapshot& q) {
       if (q.attempt != 0) return;
@@ -365,7 +375,8 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("running_weight", &Simulator::running_weight)
       .def_property_readonly("terminal_weight", &Simulator::terminal_weight)
       .def_property_readonly("waypoint_box", &Simulator::waypoint_box)
-      .def("update", &Simulator::update, py::arg("theta"), py::arg("waypoints"), py::arg("threads") = 2);
+      .def("update", &Simulator::update, py::arg("theta"), py::arg("waypoints"), py::arg("threads") = 2,
+           py::arg("warm") = false);
 
   py::class_<BatchSimulator>(m, "BatchSimulator")
       .def(py::init<int, const std::string&>(), py::arg("num_envs"), py::arg("config") = "")

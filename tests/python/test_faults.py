@@ -244,3 +244,24 @@ def test_resume_refuses_a_baseline_that_does_not_fit_the_run(hygipo_binary, smal
     expect_refused(run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet"), "baseline")
     ckpt.write_text(good)  # the intact baseline resumes
     assert run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet").returncode == 0
+
+
+def test_resume_notes_a_blas_kernel_other_than_the_runs(hygipo_binary, small_config, tmp_path):
+    """run.json records the OpenBLAS kernel (it sets the results' last bits); a resume under
+    another one (another machine, or OPENBLAS_CORETYPE) says so and how to match it, and runs."""
+    out = tmp_path / "run"
+    stopped = train(hygipo_binary, small_config, out, "--set", "experiment.updates=3",
+                    "--stop-after-updates", "1")
+    assert stopped.returncode == 3, stopped.stderr
+    recorded = json.loads((out / "run.json").read_text())
+    assert isinstance(recorded["blas_kernel"], str) and recorded["blas_kernel"], recorded
+    same = run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet",
+               "--stop-after-updates", "1")
+    assert same.returncode == 3 and "OpenBLAS kernel" not in same.stderr, same.stderr
+    recorded["blas_kernel"] = "KernelOfAnotherMachine"
+    (out / "run.json").write_text(json.dumps(recorded))
+    other = run(hygipo_binary, "train", "--resume", out, "--no-plots", "--quiet")
+    assert other.returncode == 0, other.stderr
+    assert "started with OpenBLAS kernel KernelOfAnotherMachine" in other.stderr, other.stderr
+    assert "OPENBLAS_CORETYPE=KernelOfAnotherMachine" in other.stderr, other.stderr
+    assert (out / "summary.json").exists()

@@ -71,6 +71,12 @@ def test_simulator_update_returns_the_qp_it_solved(paper_config):
     assert np.all(Cz >= qp["lo"] - 1e-6) and np.all(Cz <= qp["hi"] + 1e-6)
     if r["outcome"] == "accepted" and r["attempts"] == 1:
         np.testing.assert_allclose(r["theta"] - theta, z, rtol=0, atol=1e-14)
+    # A warm learner (one update run first, its radius restored) solves the same QP bit for bit.
+    w = sim.update(theta, waypoints, 1, warm=True)
+    for key in ("H", "g", "C", "lo", "hi", "z"):
+        np.testing.assert_array_equal(w["qp"][key], qp[key])
+    assert w["qp"]["objective"] == qp["objective"]
+    np.testing.assert_array_equal(w["theta"], r["theta"])
     with pytest.raises(Exception, match="B × 3"):
         sim.update(theta, np.zeros((4, 2)), 1)
 

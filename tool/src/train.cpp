@@ -222,6 +222,13 @@ int run_train(const TrainOptions& o) {
     // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
+    const std::string kernel = run.value("blas_kernel", std::string()), now = blas_kernel_name();
+    if (!kernel.empty() && kernel != now)
+      std::cerr << "hygipo: note: this run was started with OpenBLAS kernel " << kernel
+                << " and continues with " << now
+                << " (OPENBLAS_CORETYPE or another machine): the continued updates match an "
+                   "uninterrupted run only to roundoff; set OPENBLAS_CORETYPE="
+                << kernel << " to continue it bit for bit\n";
     bench.emplace(checked_benchmark(cfg));
     concurrent = concurrent_trials(o, cfg, *bench);
     claim.emplace(RunDirectory::claim_existing(dir.string()));
@@ -253,6 +260,7 @@ int run_train(const TrainOptions& o) {
            {"version", 1},
            {"seed", cfg.seed},
            {"threads", cfg.trial.threads},
+           {"blas_kernel", blas_kernel_name()},
            {"trials", cfg.trials},
            {"config_source", o.config_path},
            {"overrides", o.overrides}};

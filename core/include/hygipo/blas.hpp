@@ -2,6 +2,8 @@
 // parallelizes over fixed column panels, so results do not depend on the thread count.
 #pragma once
 
+#include <string>
+
 #include "hygipo/types.hpp"
 
 namespace hygipo {
@@ -39,6 +41,11 @@ bool cholesky_lower_in_place(float* data, Index n, Index lda, int threads);
 /// triangle on entry and H⁻¹ = L⁻ᵀL⁻¹ in full (both triangles) on return (LAPACK dpotri,
 /// 2n³/3 flops, then the lower triangle mirrored). False when L is singular.
 bool cholesky_inverse_in_place(double* data, Index n, Index lda);
+/// The kernel OpenBLAS runs in this process ("Haswell", "SkylakeX", "Cooperlake", …): a
+/// DYNAMIC_ARCH OpenBLAS picks it when it loads, from OPENBLAS_CORETYPE if set, else from the
+/// CPU. It sets the last bits of every BLAS result, so runs on two machines (or with two
+/// OPENBLAS_CORETYPE values) agree only to roundoff; `hygipo train` records it in run.json.
+std::string blas_kernel_name();
 /// Makes OpenBLAS single-threaded for the whole process: OpenBLAS splits its work by its thread
 /// count, which changes the last bits of the result (issue 10 #17). Process state: the program
 /// calls it once at start (the CLI, the Python module via run_train, the benchmarks).
