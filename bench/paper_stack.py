@@ -207,7 +207,8 @@ def main(argv=None):
 
     def first_attempt(update):
         p, q = update["seconds"], update["qp"]
-        return p["linearization"] + p["lifted"] + p["qp_build"] + q["setup_seconds"] + q["solve_seconds"]
+        return (p["linearization"] + p["lifted"] + p["qp_build"] + q["setup_seconds"]
+                + q["solve_seconds"])
 
     t0 = time.perf_counter()
     hy = sim.update(theta, waypoints, a.threads)
@@ -256,7 +257,8 @@ def main(argv=None):
           + f", eps {eps:g}) |")
     print(f"| total | {hy_first:.3f} | {hy_first_warm:.3f} | {ref['total_without_setup']:.3f} |")
     print(f"ratio {out['ratio_first_attempt']:.1f}x (warm learner "
-          f"{out['ratio_first_attempt_warm_learner']:.1f}x); objective: hygipo {qp['objective']:.9g}, "
+          f"{out['ratio_first_attempt_warm_learner']:.1f}x); "
+          f"objective: hygipo {qp['objective']:.9g}, "
           f"reference {ref['objective']:.9g} (rel. diff {rel_obj:.2e}, "
           f"max violation {ref['max_violation']:.2e}); "
           f"CasADi symbolic set-up {ref['symbolic_setup']:.2f} s (not counted)")

@@ -375,8 +375,8 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("running_weight", &Simulator::running_weight)
       .def_property_readonly("terminal_weight", &Simulator::terminal_weight)
       .def_property_readonly("waypoint_box", &Simulator::waypoint_box)
-      .def("update", &Simulator::update, py::arg("theta"), py::arg("waypoints"), py::arg("threads") = 2,
-           py::arg("warm") = false);
+      .def("update", &Simulator::update, py::arg("theta"), py::arg("waypoints"),
+           py::arg("threads") = 2, py::arg("warm") = false);
 
   py::class_<BatchSimulator>(m, "BatchSimulator")
       .def(py::init<int, const std::string&>(), py::arg("num_envs"), py::arg("config") = "")
