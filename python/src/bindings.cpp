@@ -149,10 +149,9 @@ class Simulator {
   /// (states (N+1)×18 and raw outputs N×3 per rollout) and the first attempt's QP as the
   /// learner solved it — min ½zᵀHz + gᵀz s.t. lower ≤ z ≤ upper, lo ≤ C z ≤ hi — with its
   /// solution and objective. For references that time or re-solve the same update.
-  /// One learner update on a batch flown from θ with the waypoints. `warm`: the learner first
-  /// runs the same update once (its workspace allocated and touched, as in every update of a
-  /// run after the first) and its trust radius is restored, so the reported update solves the
-  /// same QP as a new learner's.
+  /// `warm`: the learner first runs the same update once (its workspace allocated and touched,
+  /// as in every update of a run after the first) and its trust radius is restored, so the
+  /// reported update solves the same QP as a new learner's.
   py::dict update(const Vector& theta, const RowMatrix& waypoints, int threads, bool warm) const {
     check_theta(theta);
     if (waypoints.cols() != 3 || waypoints.rows() < 1)

@@ -222,7 +222,12 @@ int run_train(const TrainOptions& o) {
     // The thread count changes no result (fixed reduction order), so --threads may differ.
     const int recorded = run.value("threads", 2);
     cfg.trial.threads = o.threads > 0 ? o.threads : recorded;
-    const std::string kernel = run.value("blas_kernel", std::string()), now = blas_kernel_name();
+    // The kernel is a record, not an input: a missing or malformed one is not checked.
+    const auto recorded_kernel = run.find("blas_kernel");
+    const std::string kernel = recorded_kernel != run.end() && recorded_kernel->is_string()
+                                   ? recorded_kernel->get<std::string>()
+                                   : std::string();
+    const std::string now = blas_kernel_name();
     if (!kernel.empty() && kernel != now)
       std::cerr << "hygipo: note: this run was started with OpenBLAS kernel " << kernel
                 << " and continues with " << now
