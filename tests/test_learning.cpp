@@ -330,6 +330,7 @@ TEST(QuadLearning, HardwareProtocolResumesBitwise) {
       "--config " + std::string(HYGIPO_SOURCE_DIR) + "/configs/paper_hardware.json --threads 2 "
       "--no-plots --quiet --trials 1 --updates 3 --set experiment.test_waypoints=2 "
       "--set experiment.batch_size=4 --set experiment.rollouts_per_waypoint=2 "
+      "--set trust_region.realized_check_rollouts=4 "
       "--set 'task.training_waypoints=[[0.3,0.8,1.3],[0.8,0.3,0.8]]'";
   ASSERT_EQ(run("train " + common + " --out " + (base / "full").string()), 0);
   ASSERT_EQ(run("train " + common + " --out " + (base / "cut").string() + " --stop-after-updates 2"), 3);
